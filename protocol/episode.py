@@ -1,0 +1,45 @@
+"""One finished episode as the student reports it and the teacher consumes it."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Episode:
+    """A finished episode with its whole trajectory, aligned as (s_t, a_t, r_t, s_{t+1}, done_t).
+
+    `states` hold the environment's own state without the context (Point Mass: [x, vx, y, vy]);
+    CP-DRL's ensembles model those, never the context the policy also sees.
+    """
+
+    context: np.ndarray  # [d]
+    states: np.ndarray  # [T, state_dim], s_0 .. s_{T-1}
+    actions: np.ndarray  # [T, action_dim], the executed (clipped) actions
+    rewards: np.ndarray  # [T]
+    next_states: np.ndarray  # [T, state_dim], s_1 .. s_T
+    dones: np.ndarray  # [T] bool, true only at a termination (not at a time-limit truncation)
+    discounted_return: float
+    undiscounted_return: float
+    success: bool
+
+    @property
+    def length(self) -> int:
+        return int(self.rewards.shape[0])
+
+    def performance(self, return_kind: str) -> float:
+        """The return CURROT sees: discounted in Point Mass, undiscounted in BipedalWalker."""
+        if return_kind == "discounted":
+            return float(self.discounted_return)
+        if return_kind == "undiscounted":
+            return float(self.undiscounted_return)
+        raise ValueError(f"return_kind must be 'discounted' or 'undiscounted', not {return_kind!r}")
+
+
+def discounted_sum(rewards: np.ndarray, gamma: float) -> float:
+    """sum_t gamma^t r_t, accumulated backwards in float64."""
+    total = 0.0
+    for r in np.asarray(rewards, dtype=np.float64)[::-1]:
+        total = float(r) + gamma * total
+    return total

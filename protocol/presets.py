@@ -1,0 +1,148 @@
+"""Environment presets: everything teacher and student must agree on for one environment.
+
+A preset names the context space, the initial / target / evaluation samplers, and the curriculum and
+learner settings of ALGORITHM.md 1.10 and 3.3. One registry, keyed by name (DESIGN.md rule 2).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from protocol.contexts import ContextSpace
+
+Sampler = Callable[[int, np.random.Generator], np.ndarray]
+
+
+@dataclass(frozen=True)
+class CurrotSettings:
+    """Main-branch sampling CURROT (ALGORITHM.md section 1)."""
+
+    n_particles: int
+    n_update: int  # episodes per teacher update (N_upd)
+    delta: float  # performance threshold, applied to the return CURROT sees (R, or R + CM)
+    epsilon: float  # squared per-particle displacement budget: each particle moves <= sqrt(epsilon)
+    wait_until_threshold: bool
+    return_kind: str  # "discounted" (Point Mass) or "undiscounted" (BipedalWalker)
+
+
+@dataclass(frozen=True)
+class CPDRLSettings:
+    """Causal misalignment (ALGORITHM.md section 2); defaults are the project-default table's."""
+
+    weights: dict[str, float]  # per component: state, action, transition, reward
+    combination: str = "multiplicative"  # w * D (paper, PM code); "divisive": w / D (BW code)
+    ensemble_size: int = 10
+    learning_rate: float = 1e-3
+    beta: float = 4.0  # beta-VAE weight of the KL term (paper); the reference code's is 1
+    vae_loss: str = "paper"  # "paper": per-sample sums, beta applied; "reference": MSE mean + KL summed over batch
+    vae_prediction: str = "sample"  # "sample": decoder(mu + sigma * noise); "mean": decoder(mu)
+    alignment: str = "paper"  # "paper": (s_t, a_t) -> s_{t+1}, r_t; "reference": the off-by-one of 2.3
+    report_one_step_episodes: bool = True  # the reference never reports Point Mass episodes of length 1
+    state_latent: int = 32
+    action_latent: int = 16
+    transition_hidden: int = 32
+    reward_hidden: int = 256
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """SB3 PPO as in ALGORITHM.md 3.3, with the shared 3x128 tanh trunk of the reference's SB3 1.3."""
+
+    n_steps: int = 4096
+    batch_size: int = 128
+    n_epochs: int = 10
+    gamma: float = 0.95
+    gae_lambda: float = 0.99
+    learning_rate: float = 3e-4
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    trunk: tuple[int, ...] = (128, 128, 128)
+    shared_trunk: bool = True  # False: SB3 2.x's separate actor and critic networks of the same sizes
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    env_id: str
+    context_space: ContextSpace
+    state_dim: int
+    action_dim: int
+    max_episode_steps: int
+    context_in_observation: bool
+    gamma: float  # discount of the reported discounted return (and of the evaluation metric)
+    sample_initial: Sampler
+    sample_target: Sampler
+    sample_evaluation: Sampler
+    currot: CurrotSettings
+    cp_drl: CPDRLSettings
+    learner: str
+    ppo: PPOSettings = field(default_factory=PPOSettings)
+    epoch_steps: int = 4096
+    epochs: int = 200
+    eval_every: int = 5  # epochs between evaluations, starting at epoch 0
+    eval_episodes: int = 100
+    eval_deterministic: bool = False
+    eval_return_kind: str = "discounted"
+
+
+# --- Point Mass (ALGORITHM.md 3.2) ---------------------------------------------------------------
+
+POINT_MASS_SPACE = ContextSpace(names=("gate_pos", "gate_width"), lower=(-4.0, 0.5), upper=(4.0, 8.0))
+_PM_MEANS = np.array([[3.0, 0.5], [-3.0, 0.5]])
+_PM_STD = 0.01
+
+
+def point_mass_target(n: int, rng: np.random.Generator) -> np.ndarray:
+    """The two narrow gates, equal weights, component drawn per sample; not truncated (as CP-DRL's code)."""
+    components = rng.integers(0, 2, size=n)
+    return _PM_MEANS[components] + _PM_STD * rng.standard_normal((n, 2))
+
+
+def point_mass_evaluation(n: int, rng: np.random.Generator) -> np.ndarray:
+    """The target mixture rejection-sampled inside the bounds (DistributionSampler of the reference)."""
+    accepted: list[np.ndarray] = []
+    count = 0
+    while count < n:
+        draw = point_mass_target(n, rng)
+        draw = draw[POINT_MASS_SPACE.contains(draw)]
+        accepted.append(draw)
+        count += draw.shape[0]
+    return np.concatenate(accepted)[:n]
+
+
+def point_mass_initial(n: int, rng: np.random.Generator) -> np.ndarray:
+    return POINT_MASS_SPACE.uniform(n, rng)
+
+
+POINT_MASS = Preset(
+    name="point_mass",
+    env_id="cpdrl/PointMass-v0",
+    context_space=POINT_MASS_SPACE,
+    state_dim=4,
+    action_dim=2,
+    max_episode_steps=100,
+    context_in_observation=True,
+    gamma=0.95,
+    sample_initial=point_mass_initial,
+    sample_target=point_mass_target,
+    sample_evaluation=point_mass_evaluation,
+    currot=CurrotSettings(
+        n_particles=100, n_update=40, delta=4.0, epsilon=0.5, wait_until_threshold=True,
+        return_kind="discounted",
+    ),
+    cp_drl=CPDRLSettings(weights={"state": 0.0, "action": 0.0, "transition": 10.0, "reward": 0.0}),
+    learner="ppo",
+)
+
+PRESETS: dict[str, Preset] = {POINT_MASS.name: POINT_MASS}
+
+
+def get_preset(name: str) -> Preset:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise KeyError(f"unknown preset {name!r}; known presets: {sorted(PRESETS)}") from None

@@ -1,0 +1,1 @@
+"""The teacher: curricula over task contexts, CP-DRL's ensembles, and the Zenoh service around them."""
