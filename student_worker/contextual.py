@@ -1,0 +1,77 @@
+"""The contextual wrapper: takes each episode's context from the teacher side and records the episode.
+
+reset() is where a worker waits for the next context (in-process, the callable pops from a queue);
+step() hands the finished episode to on_episode before returning, so a curriculum is updated before a
+vector env auto-resets and asks for the next context.
+"""
+from __future__ import annotations
+
+from typing import Any, Callable, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+
+from protocol.episode import Episode, discounted_sum
+
+ContextSource = Callable[[], np.ndarray]
+EpisodeSink = Callable[[np.ndarray, Episode], None]
+
+
+class ContextualRecorder(gym.Wrapper):
+    """Resets the inner env with next_context() and records (s_t, a_t, r_t, s_{t+1}, done_t).
+
+    The inner env must accept reset(options={"context": c}) and put its raw state in info["state"]
+    on reset and step, and its success flag in info["success"] on step.
+    """
+
+    def __init__(
+        self, env: gym.Env, next_context: ContextSource, on_episode: EpisodeSink | None, gamma: float
+    ) -> None:
+        super().__init__(env)
+        self._next_context = next_context
+        self._on_episode = on_episode
+        self._gamma = gamma
+        self._context = np.empty(0)
+        self._state = np.empty(0)
+        self._states: list[np.ndarray] = []
+        self._actions: list[np.ndarray] = []
+        self._rewards: list[float] = []
+        self._next_states: list[np.ndarray] = []
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """The context always comes from next_context(); any other options pass through."""
+        self._context = np.array(self._next_context(), dtype=np.float64)
+        obs, info = self.env.reset(seed=seed, options={**(options or {}), "context": self._context})
+        self._state = info["state"]
+        self._states, self._actions, self._rewards, self._next_states = [], [], [], []
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        space = self.action_space
+        self._states.append(self._state)
+        self._actions.append(np.clip(np.asarray(action, dtype=np.float64), space.low, space.high))
+        self._rewards.append(float(reward))
+        self._next_states.append(info["state"])
+        self._state = info["state"]
+        if (terminated or truncated) and self._on_episode is not None:
+            self._on_episode(self._context, self._episode(bool(terminated), bool(info["success"])))
+        return obs, reward, terminated, truncated, info
+
+    def _episode(self, terminated: bool, success: bool) -> Episode:
+        rewards = np.asarray(self._rewards, dtype=np.float64)
+        dones = np.zeros(rewards.shape[0], dtype=bool)
+        dones[-1] = terminated
+        return Episode(
+            context=self._context.copy(),
+            states=np.asarray(self._states, dtype=np.float32),
+            actions=np.asarray(self._actions, dtype=np.float32),
+            rewards=rewards.astype(np.float32),
+            next_states=np.asarray(self._next_states, dtype=np.float32),
+            dones=dones,
+            discounted_return=discounted_sum(rewards, self._gamma),
+            undiscounted_return=float(rewards.sum()),
+            success=success,
+        )

@@ -1,0 +1,10 @@
+"""Gymnasium registration of the project's contextual environments (on import)."""
+from gymnasium.envs.registration import register
+
+POINT_MASS_ID = "cpdrl/PointMass-v0"
+
+register(
+    id=POINT_MASS_ID,
+    entry_point="student_worker.envs.point_mass:PointMassEnv",
+    max_episode_steps=100,
+)

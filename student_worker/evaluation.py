@@ -1,0 +1,73 @@
+"""Evaluation on a fixed set of contexts (ALGORITHM.md 3.4), isolated from the training run's RNGs.
+
+All episodes run in lockstep, one policy forward per time step for the whole batch: the policy forward
+dominates the cost (STACK.md). torch's global RNG is forked so a stochastic evaluation leaves training
+bit-for-bit unchanged; each env has its own seeded np_random, and numpy's global RNG is never used.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from protocol.episode import discounted_sum
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    discounted_returns: np.ndarray  # [n] float64
+    undiscounted_returns: np.ndarray  # [n] float64
+    successes: np.ndarray  # [n] bool, info["success"] of each episode's last step
+
+    @property
+    def mean_discounted(self) -> float:
+        """The paper's metric: the mean discounted return over the evaluation episodes."""
+        return float(self.discounted_returns.mean())
+
+
+def evaluate_policy_on_contexts(
+    model: BaseAlgorithm,
+    make_env: Callable[[], gym.Env],
+    contexts: np.ndarray,
+    gamma: float,
+    deterministic: bool,
+    seed: int,
+) -> EvaluationResult:
+    """One episode per context (rows of `contexts`); env i is reset with the i-th seed derived from `seed`."""
+    contexts = np.atleast_2d(np.asarray(contexts, dtype=np.float64))
+    n = contexts.shape[0]
+    env_seeds = np.random.SeedSequence(seed).generate_state(n)
+    envs = [make_env() for _ in range(n)]
+    rewards: list[list[float]] = [[] for _ in range(n)]
+    successes = np.zeros(n, dtype=bool)
+    try:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            obs = np.stack(
+                [env.reset(seed=int(s), options={"context": c})[0] for env, s, c in zip(envs, env_seeds, contexts)]
+            )
+            running = np.arange(n)
+            while running.size:
+                actions, _ = model.predict(obs[running], deterministic=deterministic)
+                still_running = []
+                for i, action in zip(running, actions):
+                    next_obs, reward, terminated, truncated, info = envs[i].step(action)
+                    rewards[i].append(float(reward))
+                    if terminated or truncated:
+                        successes[i] = bool(info["success"])
+                    else:
+                        obs[i] = next_obs
+                        still_running.append(i)
+                running = np.asarray(still_running, dtype=np.int64)
+    finally:
+        for env in envs:
+            env.close()
+    return EvaluationResult(
+        discounted_returns=np.array([discounted_sum(np.asarray(r), gamma) for r in rewards]),
+        undiscounted_returns=np.array([float(np.sum(r, dtype=np.float64)) for r in rewards]),
+        successes=successes,
+    )

@@ -1,0 +1,78 @@
+"""The paper's lower baselines: `random` (uniform over the bounds) and `default` (the target only)."""
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+
+from protocol.episode import Episode
+from protocol.presets import Preset
+from teacher_service.curricula.base import Curriculum, generators, register
+from teacher_service.wasserstein import w2_distance
+
+
+class FixedDistribution(Curriculum):
+    """A distribution that never changes; every n_update episodes it reports W2 of the contexts it
+    handed out in that window to a fresh target sample, so its metrics line up with CURROT's."""
+
+    def __init__(self, preset: Preset, seed: int, draw: Callable[[int, np.random.Generator], np.ndarray]) -> None:
+        self.preset = preset
+        self.draw = draw
+        self.rng, self.metric_rng, _ = generators(seed)
+        self.window = preset.currot.n_update
+        self.version = 0
+        self.episodes = 0
+        self.window_contexts: list[np.ndarray] = []
+        self.window_returns: list[float] = []
+        self._metrics: dict[str, float] = {}
+
+    def sample(self) -> np.ndarray:
+        return self.draw(1, self.rng)[0]
+
+    def update(self, episode: Episode) -> None:
+        self.episodes += 1
+        self.window_contexts.append(np.asarray(episode.context, dtype=np.float64))
+        self.window_returns.append(episode.performance(self.preset.currot.return_kind))
+        if len(self.window_contexts) >= self.window:
+            in_use = self.contexts_in_use()
+            target = self.preset.sample_evaluation(in_use.shape[0], self.metric_rng)
+            self._metrics = {
+                "curriculum/episodes": float(self.episodes),
+                "curriculum/w2_to_target": w2_distance(in_use, target),
+                "curriculum/batch_mean_return": float(np.mean(self.window_returns)),
+            }
+            self.window_contexts, self.window_returns = [], []
+
+    def contexts_in_use(self) -> np.ndarray:
+        return np.stack(self.window_contexts)
+
+    def metrics(self) -> dict[str, float]:
+        return dict(self._metrics)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "episodes": self.episodes,
+            "window_contexts": [c.copy() for c in self.window_contexts],
+            "window_returns": list(self.window_returns),
+            "rng": self.rng.bit_generator.state,
+            "metric_rng": self.metric_rng.bit_generator.state,
+            "metrics": dict(self._metrics),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.episodes = int(state["episodes"])
+        self.window_contexts = [np.array(c, dtype=np.float64) for c in state["window_contexts"]]
+        self.window_returns = [float(r) for r in state["window_returns"]]
+        self.rng.bit_generator.state = state["rng"]
+        self.metric_rng.bit_generator.state = state["metric_rng"]
+        self._metrics = dict(state["metrics"])
+
+
+@register("random")
+def make_random(preset: Preset, seed: int) -> FixedDistribution:
+    return FixedDistribution(preset, seed, preset.context_space.uniform)
+
+
+@register("default")
+def make_default(preset: Preset, seed: int) -> FixedDistribution:
+    return FixedDistribution(preset, seed, preset.sample_evaluation)

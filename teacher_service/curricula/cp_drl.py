@@ -1,0 +1,84 @@
+"""CP-DRL (Cho et al.): CURROT ranking contexts by R + CM, CM the weighted ensemble disagreement."""
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import torch
+
+from protocol.episode import Episode
+from protocol.presets import CPDRLSettings, CurrotSettings, Preset
+from teacher_service.curricula.base import register
+from teacher_service.curricula.currot import Currot, currot_settings
+from teacher_service.ensembles import CausalEnsembles
+
+COMPONENTS = ("state", "action", "transition", "reward")
+
+
+def causal_misalignment(disagreements: dict[str, float], settings: CPDRLSettings) -> float:
+    """CM = sum_i w_i * D_i (multiplicative, the paper) or sum_i w_i / D_i (divisive, the BW code)."""
+    if settings.combination == "multiplicative":
+        return float(sum(settings.weights[c] * disagreements[c] for c in COMPONENTS))
+    if settings.combination == "divisive":
+        return float(sum(settings.weights[c] / disagreements[c] for c in COMPONENTS))
+    raise ValueError(f"combination must be 'multiplicative' or 'divisive', not {settings.combination!r}")
+
+
+class CPDRL(Currot):
+    """CURROT fed with R + CM(c); the ensembles score each episode, then take one Adam step on it."""
+
+    def __init__(self, preset: Preset, settings: CurrotSettings, cp_drl: CPDRLSettings, seed: int) -> None:
+        super().__init__(preset, settings, seed)
+        unknown = set(cp_drl.weights) ^ set(COMPONENTS)
+        if unknown:
+            raise ValueError(f"cp_drl.weights must name exactly {COMPONENTS}, got {sorted(cp_drl.weights)}")
+        self.cp_drl = cp_drl
+        generator = torch.Generator().manual_seed(self.torch_seed)
+        self.ensembles = CausalEnsembles(preset.state_dim, preset.action_dim, cp_drl, generator)
+        self.batch_bonus: list[float] = []
+        self.batch_disagreements: list[dict[str, float]] = []
+
+    def update(self, episode: Episode) -> None:
+        if episode.length == 1 and not self.cp_drl.report_one_step_episodes:
+            return  # the reference never reports Point Mass episodes of length 1
+        super().update(episode)
+
+    def performance(self, episode: Episode) -> float:
+        disagreements = self.ensembles.observe(episode)
+        bonus = causal_misalignment(disagreements, self.cp_drl)
+        self.batch_bonus.append(bonus)
+        self.batch_disagreements.append(disagreements)
+        return super().performance(episode) + bonus
+
+    def update_distribution(self, contexts: np.ndarray, returns: np.ndarray) -> None:
+        super().update_distribution(contexts, returns)
+        self._metrics["cp_drl/causal_misalignment"] = float(np.mean(self.batch_bonus))
+        for c in COMPONENTS:
+            self._metrics[f"cp_drl/disagreement_{c}"] = float(np.mean([d[c] for d in self.batch_disagreements]))
+        self.batch_bonus, self.batch_disagreements = [], []
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            **super().state_dict(),
+            "ensembles": self.ensembles.state_dict(),
+            "batch_bonus": list(self.batch_bonus),
+            "batch_disagreements": [dict(d) for d in self.batch_disagreements],
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.ensembles.load_state_dict(state["ensembles"])
+        self.batch_bonus = [float(b) for b in state["batch_bonus"]]
+        self.batch_disagreements = [dict(d) for d in state["batch_disagreements"]]
+
+
+CURROT_SWITCHES = set(CurrotSettings.__dataclass_fields__)
+
+
+@register("cp_drl")
+def make_cp_drl(preset: Preset, seed: int, **options: Any) -> CPDRL:
+    """Options naming CurrotSettings fields go to CURROT (e.g. n_update=20); the rest to CPDRLSettings."""
+    currot_options = {k: v for k, v in options.items() if k in CURROT_SWITCHES}
+    cp_options = {k: v for k, v in options.items() if k not in CURROT_SWITCHES}
+    return CPDRL(preset, currot_settings(preset, **currot_options), replace(preset.cp_drl, **cp_options), seed)

@@ -1,0 +1,179 @@
+"""Main-branch sampling CURROT (Klink et al. 2022; ALGORITHM.md section 1) as a Curriculum."""
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from protocol.episode import Episode
+from protocol.presets import CurrotSettings, Preset
+from teacher_service.curricula.base import Curriculum, generators, register
+from teacher_service.curricula.interpolation import update_particles
+from teacher_service.curricula.nadaraya_watson import NadarayaWatson
+from teacher_service.curricula.success_buffer import SuccessBuffer
+from teacher_service.wasserstein import w2_distance
+
+SAMPLING_NOISE = 1e-3  # of the context range, uniform, per dim (CurrOT.sample)
+
+
+class Currot(Curriculum):
+    """Particles that move toward the target by at most sqrt(epsilon) per update, staying where the
+    Nadaraya-Watson model predicts a return above delta."""
+
+    def __init__(self, preset: Preset, settings: CurrotSettings, seed: int) -> None:
+        if settings.n_update >= settings.n_particles:
+            raise ValueError(
+                f"n_update ({settings.n_update}) must be below n_particles ({settings.n_particles})"
+            )
+        self.preset = preset
+        self.settings = settings
+        self.space = preset.context_space
+        self.lb, self.ub = self.space.lb, self.space.ub
+        self.rng, self.metric_rng, self.torch_seed = generators(seed)
+        self.particles = preset.sample_initial(settings.n_particles, self.rng)
+        self.success_buffer = SuccessBuffer(
+            settings.delta, settings.n_particles, settings.epsilon, self.lb, self.ub
+        )
+        self.fail_contexts = np.zeros((0, self.space.dim))
+        self.fail_returns = np.zeros(0)
+        self.threshold_reached = False
+        self.pending_contexts: list[np.ndarray] = []
+        self.pending_returns: list[float] = []
+        self.version = 0
+        self.episodes = 0
+        self.threshold_update: int | None = None  # the update at which the gate opened
+        self._metrics: dict[str, float] = {}
+
+    # -- the Curriculum interface -------------------------------------------------------------
+
+    def sample(self) -> np.ndarray:
+        particle = self.particles[self.rng.integers(self.particles.shape[0])]
+        noise = SAMPLING_NOISE * self.space.extent
+        return np.clip(particle + self.rng.uniform(-noise, noise), self.lb, self.ub)
+
+    def update(self, episode: Episode) -> None:
+        self.episodes += 1
+        self.observe(np.asarray(episode.context, dtype=np.float64), self.performance(episode))
+
+    def performance(self, episode: Episode) -> float:
+        """The scalar CURROT ranks contexts by; CP-DRL adds its causal misalignment to it."""
+        return episode.performance(self.settings.return_kind)
+
+    def observe(self, context: np.ndarray, performance: float) -> None:
+        self.pending_contexts.append(context)
+        self.pending_returns.append(performance)
+        if len(self.pending_returns) >= self.settings.n_update:
+            contexts, returns = np.stack(self.pending_contexts), np.array(self.pending_returns)
+            self.pending_contexts, self.pending_returns = [], []
+            self.update_distribution(contexts, returns)
+
+    def contexts_in_use(self) -> np.ndarray:
+        return self.particles
+
+    def metrics(self) -> dict[str, float]:
+        return dict(self._metrics)
+
+    # -- the update of ALGORITHM.md 1.3 --------------------------------------------------------
+
+    def update_distribution(self, contexts: np.ndarray, returns: np.ndarray) -> None:
+        n = self.settings.n_particles
+        delta = self.settings.delta
+        fail_c, fail_r = self.success_buffer.update(contexts, returns, self.preset.sample_target(n, self.rng))
+        if self.threshold_reached:
+            self.fail_contexts = np.concatenate((self.fail_contexts, fail_c))[-n:]
+            self.fail_returns = np.concatenate((self.fail_returns, fail_r))[-n:]
+        success_c, success_r = self.success_buffer.read_train()
+        model = NadarayaWatson(
+            np.concatenate((self.fail_contexts, success_c)),
+            np.concatenate((self.fail_returns, success_r)),
+            lengthscale=0.3 * np.sqrt(self.settings.epsilon),
+            rng=self.rng,
+        )
+        avg_perf = float(np.mean(model.predict(self.particles)))
+        moved = False
+        if self.threshold_reached or avg_perf >= delta:
+            if not self.threshold_reached:
+                self.threshold_update = self.version + 1
+            self.threshold_reached = True
+            moved = True
+        elif not self.settings.wait_until_threshold:
+            moved = True
+        if moved:
+            self.particles = update_particles(
+                self.particles,
+                model,
+                self.success_buffer.read_update(self.rng),
+                self.preset.sample_target(n, self.rng),
+                delta,
+                np.sqrt(self.settings.epsilon),
+                self.lb,
+                self.ub,
+                self.rng,
+            )
+        self.version += 1
+        self._metrics = self._update_metrics(returns, avg_perf)
+
+    def _update_metrics(self, returns: np.ndarray, avg_perf: float) -> dict[str, float]:
+        in_use = self.contexts_in_use()
+        target = self.preset.sample_evaluation(in_use.shape[0], self.metric_rng)
+        stds = self.success_buffer.search_stds()
+        return {
+            "curriculum/updates": float(self.version),
+            "curriculum/episodes": float(self.episodes),
+            "curriculum/w2_to_target": w2_distance(in_use, target),
+            "curriculum/threshold_reached": float(self.threshold_reached),
+            "curriculum/threshold_update": float("nan") if self.threshold_update is None else float(self.threshold_update),
+            "curriculum/delta_reached": float(self.success_buffer.delta_reached),
+            "curriculum/min_ret": float(self.success_buffer.min_ret),
+            "curriculum/avg_predicted_performance": avg_perf,
+            "curriculum/batch_mean_return": float(np.mean(returns)),
+            "curriculum/success_buffer_size": float(self.success_buffer.returns.shape[0]),
+            "curriculum/fail_buffer_size": float(self.fail_returns.shape[0]),
+            "curriculum/search_std_max": float(np.max(stds)),
+            **{f"curriculum/particle_mean_{name}": float(v) for name, v in zip(self.space.names, in_use.mean(0))},
+        }
+
+    # -- persistence --------------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "particles": self.particles.copy(),
+            "success_buffer": self.success_buffer.state_dict(),
+            "fail_contexts": self.fail_contexts.copy(),
+            "fail_returns": self.fail_returns.copy(),
+            "threshold_reached": self.threshold_reached,
+            "threshold_update": self.threshold_update,
+            "pending_contexts": [c.copy() for c in self.pending_contexts],
+            "pending_returns": list(self.pending_returns),
+            "version": self.version,
+            "episodes": self.episodes,
+            "rng": self.rng.bit_generator.state,
+            "metric_rng": self.metric_rng.bit_generator.state,
+            "metrics": dict(self._metrics),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.particles = np.array(state["particles"], dtype=np.float64)
+        self.success_buffer.load_state_dict(state["success_buffer"])
+        self.fail_contexts = np.array(state["fail_contexts"], dtype=np.float64).reshape(-1, self.space.dim)
+        self.fail_returns = np.array(state["fail_returns"], dtype=np.float64)
+        self.threshold_reached = bool(state["threshold_reached"])
+        self.threshold_update = state["threshold_update"]
+        self.pending_contexts = [np.array(c, dtype=np.float64) for c in state["pending_contexts"]]
+        self.pending_returns = [float(r) for r in state["pending_returns"]]
+        self.version = int(state["version"])
+        self.episodes = int(state["episodes"])
+        self.rng.bit_generator.state = state["rng"]
+        self.metric_rng.bit_generator.state = state["metric_rng"]
+        self._metrics = dict(state["metrics"])
+
+
+def currot_settings(preset: Preset, **options: Any) -> CurrotSettings:
+    """The preset's CURROT settings with named switches applied (e.g. n_update=20, currot main's value)."""
+    return replace(preset.currot, **options)
+
+
+@register("currot")
+def make_currot(preset: Preset, seed: int, **options: Any) -> Currot:
+    return Currot(preset, currot_settings(preset, **options), seed)
