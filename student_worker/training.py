@@ -1,0 +1,79 @@
+"""One student: an environment and an SB3 learner fed contexts by a source, reporting to a sink.
+
+The same loop runs in-process (source and sink wired to a curriculum) and in a worker process (wired
+to Zenoh): the learner cannot tell, which is what lets the two be compared bit for bit.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import student_worker.envs  # noqa: F401  (registers the environments)
+from protocol.presets import Preset
+from student_worker.contextual import ContextSource, ContextualRecorder, EpisodeSink
+from student_worker.evaluation import EvaluationResult, evaluate_policy_on_contexts
+from student_worker.learners import make_ppo
+
+EvaluationSink = Callable[[int, int, EvaluationResult], None]  # (epoch, env_steps, result)
+
+
+@dataclass(frozen=True)
+class StudentSeeds:
+    """All of a student's seeds, derived from the run's one seed."""
+
+    learner: int  # SB3's seed: policy init, action noise, and the env's reset seed
+    evaluation: int
+
+    @classmethod
+    def from_run_seed(cls, seed: int) -> "StudentSeeds":
+        learner, evaluation = (
+            int(s.generate_state(1)[0]) for s in np.random.SeedSequence([seed, 0x57D]).spawn(2)
+        )
+        return cls(learner, evaluation)
+
+
+class Student:
+    """Trains one learner for a number of epochs, evaluating every `eval_every` epochs from epoch 0."""
+
+    def __init__(
+        self,
+        preset: Preset,
+        seed: int,
+        next_context: ContextSource,
+        on_episode: EpisodeSink,
+        on_evaluation: EvaluationSink | None = None,
+    ) -> None:
+        if preset.learner != "ppo":
+            raise ValueError(f"preset {preset.name!r} asks for learner {preset.learner!r}; only 'ppo' exists yet")
+        self.preset = preset
+        self.seeds = StudentSeeds.from_run_seed(seed)
+        self.on_evaluation = on_evaluation
+        recorder = ContextualRecorder(gym.make(preset.env_id), next_context, on_episode, preset.gamma)
+        self.vec_env = DummyVecEnv([lambda: recorder])
+        self.model = make_ppo(self.vec_env, preset.ppo, self.seeds.learner)
+        self.epoch = 0
+
+    def evaluate(self, epoch: int) -> EvaluationResult:
+        """The preset's protocol on fresh evaluation contexts, with RNGs of its own (never the run's)."""
+        rng = np.random.default_rng([self.seeds.evaluation, epoch])
+        contexts = self.preset.sample_evaluation(self.preset.eval_episodes, rng)
+        return evaluate_policy_on_contexts(
+            self.model,
+            lambda: gym.make(self.preset.env_id),
+            contexts,
+            self.preset.gamma,
+            self.preset.eval_deterministic,
+            seed=int(rng.integers(2**31)),
+        )
+
+    def train(self, epochs: int) -> None:
+        for _ in range(epochs):
+            if self.epoch % self.preset.eval_every == 0 and self.on_evaluation is not None:
+                result = self.evaluate(self.epoch)
+                self.on_evaluation(self.epoch, self.model.num_timesteps, result)
+            self.model.learn(self.preset.epoch_steps, reset_num_timesteps=False)
+            self.epoch += 1
