@@ -19,6 +19,7 @@ from student_worker.evaluation import EvaluationResult
 from student_worker.training import Student
 from teacher_service.curricula.base import Curriculum, make_curriculum
 from teacher_service.dealer import ContextDealer
+from teacher_service.state_hash import state_digest
 
 
 @dataclass
@@ -53,7 +54,9 @@ def run_in_process(
             {"context": context.tolist(), "return": episode.performance(preset.currot.return_kind), "length": episode.length}
         )
         if curriculum.version != version:
-            record.updates.append({"episodes": dealer.applied, **curriculum.metrics()})
+            record.updates.append(
+                {"episodes": dealer.applied, "state_hash": state_digest(curriculum.state_dict()), **curriculum.metrics()}
+            )
             if on_update is not None:
                 on_update(curriculum)
 

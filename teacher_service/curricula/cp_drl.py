@@ -78,7 +78,16 @@ CURROT_SWITCHES = set(CurrotSettings.__dataclass_fields__)
 
 @register("cp_drl")
 def make_cp_drl(preset: Preset, seed: int, **options: Any) -> CPDRL:
-    """Options naming CurrotSettings fields go to CURROT (e.g. n_update=20); the rest to CPDRLSettings."""
+    """Options naming CurrotSettings fields go to CURROT (e.g. n_update=20); `weight_<component>` set
+    one weight of CM; the rest go to CPDRLSettings (e.g. alignment="reference")."""
     currot_options = {k: v for k, v in options.items() if k in CURROT_SWITCHES}
-    cp_options = {k: v for k, v in options.items() if k not in CURROT_SWITCHES}
+    cp_options = {k: v for k, v in options.items() if k not in CURROT_SWITCHES and not k.startswith("weight_")}
+    weights = dict(preset.cp_drl.weights)
+    for key, value in options.items():
+        if key.startswith("weight_"):
+            component = key.removeprefix("weight_")
+            if component not in COMPONENTS:
+                raise ValueError(f"{key}: no component {component!r}; components are {COMPONENTS}")
+            weights[component] = float(value)
+    cp_options["weights"] = weights
     return CPDRL(preset, currot_settings(preset, **currot_options), replace(preset.cp_drl, **cp_options), seed)

@@ -1,0 +1,3 @@
+from cpdrl.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,129 @@
+"""The command line: `cpdrl run | teacher | worker | plot`."""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from cpdrl.config import PAPER_EPOCHS, JobConfig, load_job
+from protocol.keys import DEFAULT_NAMESPACE
+from protocol.zenoh_config import DEFAULT_ENDPOINT
+
+
+def _ints(text: str) -> list[int]:
+    """'1,2,5' or '1-10' -> a list of ints."""
+    values: list[int] = []
+    for part in text.split(","):
+        low, _, high = part.partition("-")
+        values += list(range(int(low), int(high) + 1)) if high else [int(low)]
+    return values
+
+
+def _names(text: str) -> list[str]:
+    return [name for name in text.split(",") if name]
+
+
+def _job_overrides(args: argparse.Namespace) -> dict:
+    return {
+        "methods": args.methods, "seeds": args.seeds, "workers": args.workers, "out": args.out,
+        "epochs": PAPER_EPOCHS if args.full else args.epochs,
+    }
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from cpdrl.launcher import Launcher
+    from cpdrl.plots import plot_job
+
+    job = load_job(args.config, _job_overrides(args))
+    code = Launcher(job, lease_ms=args.lease_ms).run()
+    if code == 0:
+        for figure in plot_job(Path(job.out)):
+            print(f"cpdrl: wrote {figure}")
+    return code
+
+
+def cmd_teacher(args: argparse.Namespace) -> int:
+    from cpdrl.processes import serve_teacher
+
+    if args.job_json:
+        job = JobConfig.from_dict(json.loads(Path(args.job_json).read_text()))
+    else:
+        job = load_job(args.config, _job_overrides(args))
+    serve_teacher(job, job.runs(), args.listen or [], lease_ms=args.lease_ms)
+    return 0
+
+
+def cmd_worker(args: argparse.Namespace) -> int:
+    from cpdrl.processes import serve_worker
+    from student_worker.worker import WorkerRefused
+
+    try:
+        serve_worker(
+            args.namespace, args.run, args.preset, args.connect or [DEFAULT_ENDPOINT], args.out,
+            config_file=args.zenoh_config, lease_ms=args.lease_ms, worker_id=args.worker_id,
+        )
+    except WorkerRefused as refusal:
+        print(f"cpdrl worker: {refusal}", file=sys.stderr)
+        return 3
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from cpdrl.plots import plot_job
+
+    for figure in plot_job(Path(args.out)):
+        print(f"cpdrl: wrote {figure}")
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(prog="cpdrl", description="Causal-Paced Deep RL curricula over Zenoh")
+    top.add_argument("-v", "--verbose", action="store_true", help="log every message decision")
+    sub = top.add_subparsers(dest="command", required=True)
+
+    def job_options(p: argparse.ArgumentParser) -> None:
+        p.add_argument("config", nargs="?", help="job TOML (default: the embedded Point Mass job)")
+        p.add_argument("--methods", type=_names, help="e.g. cp_drl,currot,random,default")
+        p.add_argument("--seeds", type=_ints, help="e.g. 1,2,3 or 1-10")
+        p.add_argument("--workers", type=int, help="runs trained side by side")
+        p.add_argument("--epochs", type=int, help="PPO iterations of 4096 steps per run")
+        p.add_argument("--full", action="store_true", help=f"the paper's budget: {PAPER_EPOCHS} epochs")
+        p.add_argument("--out", help="directory of the run directories")
+        p.add_argument("--lease-ms", type=int, help="Zenoh link lease (how fast a frozen peer is declared gone)")
+
+    run = sub.add_parser("run", help="teacher + workers on this machine")
+    job_options(run)
+    run.set_defaults(func=cmd_run)
+
+    teacher = sub.add_parser("teacher", help="the teacher half, for multi-host runs")
+    job_options(teacher)
+    teacher.add_argument("--listen", action="append", help=f"endpoint to listen on (default {DEFAULT_ENDPOINT})")
+    teacher.add_argument("--job-json", help=argparse.SUPPRESS)
+    teacher.set_defaults(func=cmd_teacher)
+
+    worker = sub.add_parser("worker", help="one student worker, serving one run")
+    worker.add_argument("--run", required=True, help="run id, e.g. point_mass-cp_drl-s1")
+    worker.add_argument("--preset", default="point_mass")
+    worker.add_argument("--namespace", default=DEFAULT_NAMESPACE)
+    worker.add_argument("--connect", action="append", help=f"teacher or router endpoint (default {DEFAULT_ENDPOINT})")
+    worker.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/); multicast stays off")
+    worker.add_argument("--out", default="runs/worker", help="where student checkpoints go")
+    worker.add_argument("--worker-id", help="default: <host>-<pid>")
+    worker.add_argument("--lease-ms", type=int)
+    worker.set_defaults(func=cmd_worker)
+
+    plot = sub.add_parser("plot", help="evaluation and curriculum plots of a job's run directories")
+    plot.add_argument("out", help="the job's output directory")
+    plot.set_defaults(func=cmd_plot)
+    return top
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
+    return int(args.func(args))

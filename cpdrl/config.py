@@ -1,0 +1,108 @@
+"""Job configuration: typed, loaded from TOML (configs/), overridable on the command line.
+
+A job is a set of runs (methods x seeds) on one preset; `runs()` expands it into RunSpecs with stable
+ids `<preset>-<method>-s<seed>`.
+"""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from protocol.presets import get_preset
+from protocol.runspec import RunSpec
+from teacher_service.curricula import CURRICULA
+
+PAPER_EPOCHS = 200
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Zenoh endpoints; empty means the local default (the teacher listens on loopback)."""
+
+    listen: list[str] = field(default_factory=list)  # teacher endpoints, e.g. "tcp/0.0.0.0:7447"
+    connect: list[str] = field(default_factory=list)  # what workers (and the teacher, via a router) connect to
+    config_file: str = ""  # a Zenoh JSON5 file from deploy/ for everything else (multicast stays off)
+
+
+@dataclass(frozen=True)
+class JobConfig:
+    preset: str = "point_mass"
+    """Environment preset (protocol.presets): context space, samplers, curriculum and learner settings."""
+    methods: list[str] = field(default_factory=lambda: ["cp_drl", "currot"])
+    """Curricula to run, by registry name: cp_drl, currot, random, default."""
+    seeds: list[int] = field(default_factory=lambda: [1])
+    """One run per (method, seed); all of a run's randomness derives from its seed."""
+    epochs: int = 40
+    """PPO iterations of 4096 env steps; the paper trains 200 (`--full`)."""
+    window: int = 2
+    """Credit window W: context j is drawn right after episode j - W is applied."""
+    workers: int = 2
+    """Runs trained side by side (one worker process each); 2 suits a 2-core machine."""
+    namespace: str = "default"
+    """Zenoh key namespace: jobs in different namespaces never see each other."""
+    out: str = "runs/point_mass"
+    """Directory of the run directories."""
+    curriculum: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Named switches per method, e.g. [curriculum.cp_drl] alignment = "reference"."""
+    ppo: dict[str, Any] = field(default_factory=dict)
+    """PPO overrides (protocol.presets.PPOSettings fields), e.g. shared_trunk = false."""
+    evaluation: dict[str, Any] = field(default_factory=dict)
+    """Evaluation overrides: eval_every, eval_episodes, eval_deterministic."""
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+
+    def __post_init__(self) -> None:
+        get_preset(self.preset)
+        for method in self.methods:
+            if method not in CURRICULA:
+                raise ValueError(f"methods: unknown curriculum {method!r}; known: {sorted(CURRICULA)}")
+        unknown = set(self.curriculum) - set(self.methods)
+        if unknown:
+            raise ValueError(f"curriculum: switches given for methods not in this job: {sorted(unknown)}")
+        if not self.seeds or any(type(s) is not int or s < 0 for s in self.seeds):
+            raise ValueError(f"seeds: need non-negative ints, got {self.seeds!r}")
+        if type(self.workers) is not int or self.workers < 1:
+            raise ValueError(f"workers: need a positive int, got {self.workers!r}")
+
+    def runs(self) -> list[RunSpec]:
+        return [
+            RunSpec(
+                run_id=f"{self.preset}-{method}-s{seed}", preset=self.preset, method=method, seed=seed,
+                epochs=self.epochs, window=self.window, curriculum=dict(self.curriculum.get(method, {})),
+                ppo=dict(self.ppo), overrides=dict(self.evaluation),
+            )
+            for method in self.methods
+            for seed in self.seeds
+        ]
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "JobConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown job setting(s) {sorted(unknown)}; known: {sorted(known)}")
+        data = dict(data)
+        if "network" in data:
+            net_known = {f.name for f in fields(NetworkConfig)}
+            bad = set(data["network"]) - net_known
+            if bad:
+                raise ValueError(f"unknown network setting(s) {sorted(bad)}; known: {sorted(net_known)}")
+            data["network"] = NetworkConfig(**data["network"])
+        return cls(**data)
+
+
+def load_job(path: str | Path | None, overrides: dict[str, Any] | None = None) -> JobConfig:
+    """The embedded default job, or a TOML file, with command-line overrides on top."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    data.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    try:
+        return JobConfig.from_dict(data)
+    except (TypeError, ValueError) as error:
+        raise SystemExit(f"{path or 'default job'}: {error}") from None

@@ -1,0 +1,146 @@
+"""`cpdrl run`: the whole job on one machine, teacher and workers as separate OS processes on loopback.
+
+Workers are started with subprocess (never fork: STACK.md), one per run, `workers` at a time; one that
+dies is started again for its run. Progress comes from the teacher's status messages.
+"""
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections import Counter, deque
+from pathlib import Path
+
+from cpdrl.config import JobConfig
+from protocol.keys import NamespaceKeys
+from protocol.messages import Status, from_bytes, limits_for
+from protocol.presets import get_preset
+from protocol.runspec import RunSpec
+from protocol.zenoh_config import build_config, open_session
+
+MAX_RESTARTS = 20
+PROGRESS_EVERY_S = 10.0
+
+
+def free_loopback_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def _cpdrl(*args: str) -> list[str]:
+    return [sys.executable, "-m", "cpdrl", *args]
+
+
+class Launcher:
+    def __init__(self, job: JobConfig, lease_ms: int | None = None) -> None:
+        self.job = job
+        self.specs = {spec.run_id: spec for spec in job.runs()}
+        self.endpoint = job.network.listen[0] if job.network.listen else free_loopback_endpoint()
+        self.out = Path(job.out)
+        self.lease_ms = lease_ms
+        self.restarts: Counter[str] = Counter()
+        self.status: dict[str, Status] = {}
+        self.teacher: subprocess.Popen | None = None
+        self.workers: dict[str, subprocess.Popen] = {}
+
+    def teacher_command(self) -> list[str]:
+        self.out.mkdir(parents=True, exist_ok=True)
+        job_file = self.out / "job.json"
+        job_file.write_text(json.dumps(self.job.to_dict(), indent=2, sort_keys=True))
+        command = ["teacher", "--job-json", str(job_file), "--listen", self.endpoint]
+        return _cpdrl(*command, *(["--lease-ms", str(self.lease_ms)] if self.lease_ms else []))
+
+    def worker_command(self, spec: RunSpec) -> list[str]:
+        command = [
+            "worker", "--run", spec.run_id, "--preset", spec.preset, "--namespace", self.job.namespace,
+            "--connect", self.endpoint.replace("0.0.0.0", "127.0.0.1"), "--out", str(self.out),
+        ]
+        return _cpdrl(*command, *(["--lease-ms", str(self.lease_ms)] if self.lease_ms else []))
+
+    def run(self) -> int:
+        pending = deque(self.specs)
+        done: list[str] = []
+        self.teacher = subprocess.Popen(self.teacher_command())
+        statuses: queue.Queue[bytes] = queue.Queue()
+        session = open_session(build_config("worker", connect=[self.endpoint.replace("0.0.0.0", "127.0.0.1")]))
+        subscriber = session.declare_subscriber(
+            NamespaceKeys(self.job.namespace).status, lambda s: statuses.put(s.payload.to_bytes())
+        )
+        limits = limits_for(get_preset(self.job.preset))
+        next_progress = time.monotonic() + PROGRESS_EVERY_S
+        print(f"cpdrl: teacher on {self.endpoint}, {len(self.specs)} runs, {self.job.workers} side by side, out {self.out}")
+        try:
+            while pending or self.workers:
+                if self.teacher.poll() is not None:
+                    raise RuntimeError(f"the teacher exited with code {self.teacher.returncode}")
+                while pending and len(self.workers) < self.job.workers:
+                    run_id = pending.popleft()
+                    self.workers[run_id] = subprocess.Popen(self.worker_command(self.specs[run_id]))
+                for run_id, process in list(self.workers.items()):
+                    code = process.poll()
+                    if code is None:
+                        continue
+                    del self.workers[run_id]
+                    if code == 0:
+                        done.append(run_id)
+                        print(f"cpdrl: {run_id} finished")
+                    elif self.restarts[run_id] < MAX_RESTARTS:
+                        self.restarts[run_id] += 1
+                        print(f"cpdrl: worker of {run_id} exited with {code}; starting a new one")
+                        self.workers[run_id] = subprocess.Popen(self.worker_command(self.specs[run_id]))
+                    else:
+                        raise RuntimeError(f"{run_id}: worker failed {MAX_RESTARTS} times")
+                while not statuses.empty():
+                    try:
+                        status = from_bytes(statuses.get_nowait(), "status", limits)
+                        self.status[status.run_id] = status
+                    except ValueError:
+                        pass  # the launcher only displays status; a bad one is not worth stopping for
+                if time.monotonic() >= next_progress:
+                    self.print_progress()
+                    next_progress = time.monotonic() + PROGRESS_EVERY_S
+                time.sleep(0.2)
+            self.print_progress()
+            return 0
+        except KeyboardInterrupt:
+            print("cpdrl: interrupted; stopping the workers and the teacher (checkpoints are written)")
+            return 130
+        finally:
+            subscriber.undeclare()
+            session.close()
+            self.stop()
+
+    def print_progress(self) -> None:
+        for run_id, spec in self.specs.items():
+            status = self.status.get(run_id)
+            if status is None:
+                print(f"  {run_id:32s} waiting")
+                continue
+            print(
+                f"  {run_id:32s} epoch {status.epoch:4d}/{spec.epochs}  episodes {status.episodes_applied:6d}  "
+                f"updates {status.updates:4d}  eval return {status.last_eval_return:6.2f}  W2 {status.w2_to_target:5.2f}"
+            )
+        sys.stdout.flush()
+
+    def stop(self) -> None:
+        for process in self.workers.values():
+            process.terminate()
+        for process in self.workers.values():
+            _wait(process)
+        if self.teacher is not None and self.teacher.poll() is None:
+            self.teacher.send_signal(signal.SIGTERM)
+            _wait(self.teacher)
+
+
+def _wait(process: subprocess.Popen, timeout: float = 20.0) -> None:
+    try:
+        process.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()

@@ -1,0 +1,104 @@
+"""Plots of a job: evaluation return over epochs, and the curriculum (sampled contexts over time)."""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _number(text: str) -> float:
+    if text in ("True", "False"):
+        return float(text == "True")
+    return float(text) if text else float("nan")
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    """Numeric columns of a CSV file as arrays (non-numeric columns, e.g. state hashes, are skipped)."""
+    if not path.exists():
+        return {}
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    columns: dict[str, np.ndarray] = {}
+    for name in rows[0].keys() if rows else []:
+        try:
+            columns[name] = np.array([_number(row[name]) for row in rows])
+        except ValueError:
+            continue
+    return columns
+
+
+def run_dirs(out: Path) -> list[Path]:
+    return sorted(p.parent for p in out.glob("*/config.json"))
+
+
+def _method(run_dir: Path) -> str:
+    return json.loads((run_dir / "config.json").read_text())["config"]["method"]
+
+
+def plot_job(out: Path) -> list[Path]:
+    """Write evaluation.png and curriculum.png into `out`; returns the files written."""
+    runs = run_dirs(out)
+    if not runs:
+        return []
+    return [plot_evaluation(runs, out / "evaluation.png"), plot_curriculum(runs, out / "curriculum.png")]
+
+
+def plot_evaluation(runs: list[Path], path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(6, 4))
+    by_method: dict[str, list[dict[str, np.ndarray]]] = {}
+    for run in runs:
+        evaluation = read_csv(run / "evaluations.csv")
+        if evaluation:
+            by_method.setdefault(_method(run), []).append(evaluation)
+    for method, curves in sorted(by_method.items()):
+        length = min(len(c["epoch"]) for c in curves)
+        epochs = curves[0]["epoch"][:length]
+        returns = np.stack([c["return"][:length] for c in curves])
+        mean = returns.mean(axis=0)
+        ax.plot(epochs, mean, label=f"{method} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
+        if len(curves) > 1:
+            sem = returns.std(axis=0, ddof=1) / np.sqrt(len(curves))
+            ax.fill_between(epochs, mean - 2 * sem, mean + 2 * sem, alpha=0.2)
+    ax.set_xlabel("epoch (4096 env steps)")
+    ax.set_ylabel("evaluation return (mean over target contexts)")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_curriculum(runs: list[Path], path: Path) -> Path:
+    traces = [(run, read_csv(run / "trace.csv")) for run in runs]
+    traces = [(run, t) for run, t in traces if t]
+    names = [n for n in (traces[0][1] if traces else {}) if n not in
+             {"episode", "context_id", "distribution_version", "return", "length", "success"}]
+    fig, axes = plt.subplots(1, max(len(names), 1), figsize=(5 * max(len(names), 1), 3.6), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        for run, trace in traces:
+            x, y = trace["episode"], trace[name]
+            ax.scatter(x, y, s=1, alpha=0.15)
+            window = max(1, len(y) // 100)
+            ax.plot(x[window - 1:], _rolling_median(y, window), label=run.name)
+        ax.set_xlabel("episode")
+        ax.set_ylabel(f"sampled {name}")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle("curriculum: the contexts the teacher dealt (dots) and their running median")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _rolling_median(values: np.ndarray, window: int) -> np.ndarray:
+    if window == 1:
+        return values
+    return np.median(np.lib.stride_tricks.sliding_window_view(values, window), axis=1)

@@ -1,0 +1,54 @@
+"""The two halves as process entry points: a teacher serving a job's runs, a worker serving one run."""
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import threading
+from pathlib import Path
+
+import torch
+
+from cpdrl.config import JobConfig
+from protocol.runspec import RunSpec
+from protocol.zenoh_config import build_config, open_session
+
+
+def serve_teacher(job: JobConfig, specs: list[RunSpec], listen: list[str], lease_ms: int | None = None) -> None:
+    """Run until SIGINT/SIGTERM; every run's state is checkpointed on the way out."""
+    from teacher_service.service import TeacherService
+
+    torch.set_num_threads(1)
+    config = build_config(
+        "teacher", listen=listen or job.network.listen, connect=job.network.connect,
+        config_file=job.network.config_file or None, lease_ms=lease_ms,
+    )
+    session = open_session(config)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    out = Path(job.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "job.json").write_text(json.dumps(job.to_dict(), indent=2, sort_keys=True))
+    service = TeacherService(specs, job.namespace, out, session)
+    logging.getLogger("cpdrl.teacher").info("teacher serving %d runs on %s", len(specs), listen or job.network.listen)
+    try:
+        service.serve(stop)
+    finally:
+        session.close()
+
+
+def serve_worker(
+    namespace: str, run_id: str, preset: str, connect: list[str], out: str, config_file: str | None = None,
+    lease_ms: int | None = None, worker_id: str | None = None,
+) -> None:
+    from student_worker.worker import StudentWorker
+
+    torch.set_num_threads(1)
+    session = open_session(build_config("worker", connect=connect, config_file=config_file, lease_ms=lease_ms))
+    worker = StudentWorker(session, namespace, run_id, preset, Path(out), worker_id=worker_id)
+    try:
+        worker.run()
+    finally:
+        worker.close()
+        session.close()

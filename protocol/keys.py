@@ -1,0 +1,144 @@
+"""Zenoh key expressions of the service: `cpdrl/<namespace>/<run_id>/<channel>`.
+
+Names that go into keys are restricted to [A-Za-z0-9_.-] (at most 64 characters), so that no name can
+carry a Zenoh wildcard (`*`, `**`, `$*`), a separator, or path tricks into a key or a run directory.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from protocol.codec import ProtocolError
+
+ROOT = "cpdrl"
+DEFAULT_NAMESPACE = "default"
+MAX_NAME_LEN = 64
+_NAME = re.compile(r"[A-Za-z0-9_.\-]{1,64}")
+_RESERVED = {".", ".."}
+
+
+def check_name(value: object, what: str) -> str:
+    """`value` if it is a safe name, else ProtocolError(what, ..., "bad_name")."""
+    if not isinstance(value, str):
+        raise ProtocolError(what, f"expected a string, got {type(value).__name__}", "bad_name")
+    if not _NAME.fullmatch(value) or value in _RESERVED:
+        shown = value if len(value) <= 80 else value[:80] + "..."
+        raise ProtocolError(
+            what, f"{shown!r} is not a name: use 1-{MAX_NAME_LEN} characters of [A-Za-z0-9_.-]", "bad_name"
+        )
+    return value
+
+
+@dataclass(frozen=True)
+class RunKeys:
+    """Every key of one run. `hello` is a queryable: Hello goes as a query payload, Welcome as the reply."""
+
+    namespace: str
+    run_id: str
+
+    def __post_init__(self) -> None:
+        check_name(self.namespace, "namespace")
+        check_name(self.run_id, "run_id")
+
+    @property
+    def prefix(self) -> str:
+        return f"{ROOT}/{self.namespace}/{self.run_id}"
+
+    @property
+    def hello(self) -> str:
+        return f"{self.prefix}/hello"
+
+    def contexts(self, worker_id: str) -> str:
+        return f"{self.prefix}/contexts/{check_name(worker_id, 'worker_id')}"
+
+    @property
+    def episodes(self) -> str:
+        return f"{self.prefix}/episodes"
+
+    def acks(self, worker_id: str) -> str:
+        return f"{self.prefix}/acks/{check_name(worker_id, 'worker_id')}"
+
+    @property
+    def eval(self) -> str:
+        return f"{self.prefix}/eval"
+
+    @property
+    def status(self) -> str:
+        return f"{self.prefix}/status"
+
+    @property
+    def alive_teacher(self) -> str:
+        return f"{self.prefix}/alive/teacher"
+
+    def alive_worker(self, worker_id: str) -> str:
+        return f"{self.prefix}/alive/worker/{check_name(worker_id, 'worker_id')}"
+
+    @property
+    def alive_workers(self) -> str:
+        """Wildcard over the liveliness tokens of this run's workers."""
+        return f"{self.prefix}/alive/worker/*"
+
+
+@dataclass(frozen=True)
+class NamespaceKeys:
+    """Wildcards over all runs of a namespace, for a teacher that serves whichever runs appear."""
+
+    namespace: str
+
+    def __post_init__(self) -> None:
+        check_name(self.namespace, "namespace")
+
+    @property
+    def prefix(self) -> str:
+        return f"{ROOT}/{self.namespace}"
+
+    @property
+    def all(self) -> str:
+        return f"{self.prefix}/**"
+
+    @property
+    def hello(self) -> str:
+        return f"{self.prefix}/*/hello"
+
+    @property
+    def episodes(self) -> str:
+        return f"{self.prefix}/*/episodes"
+
+    @property
+    def eval(self) -> str:
+        return f"{self.prefix}/*/eval"
+
+    @property
+    def status(self) -> str:
+        return f"{self.prefix}/*/status"
+
+    @property
+    def alive_workers(self) -> str:
+        return f"{self.prefix}/*/alive/worker/*"
+
+
+@dataclass(frozen=True)
+class ParsedKey:
+    namespace: str
+    run_id: str
+    channel: str  # hello, contexts, episodes, acks, eval, status, alive/teacher, alive/worker
+    worker_id: str | None = None
+
+
+_CHANNELS = {"hello": 0, "episodes": 0, "eval": 0, "status": 0, "contexts": 1, "acks": 1,
+             "alive/teacher": 0, "alive/worker": 1}
+
+
+def parse_key(key: str) -> ParsedKey:
+    """Split a concrete key (as a sample carries it) back into names; ProtocolError("key", ...) if foreign."""
+    parts = str(key).split("/")
+    if len(parts) < 4 or parts[0] != ROOT:
+        raise ProtocolError("key", f"{str(key)[:120]!r} is not a {ROOT}/<namespace>/<run_id>/<channel> key",
+                            "bad_key")
+    namespace, run_id, rest = check_name(parts[1], "key.namespace"), check_name(parts[2], "key.run_id"), parts[3:]
+    for length in (2, 1):
+        channel = "/".join(rest[:length])
+        if channel in _CHANNELS and len(rest) == length + _CHANNELS[channel]:
+            worker_id = check_name(rest[length], "key.worker_id") if _CHANNELS[channel] else None
+            return ParsedKey(namespace, run_id, channel, worker_id)
+    raise ProtocolError("key", f"unknown channel in {str(key)[:120]!r}", "bad_key")

@@ -1,0 +1,401 @@
+"""Versioned wire messages, and the validation every one of them passes before it touches state.
+
+Each message is a dataclass whose fields carry a spec (metadata "spec"); `from_bytes` checks every field
+against its spec and the run's preset (DESIGN.md rule 5), `to_bytes` normalises values to the wire types.
+Array shapes are written with dimension symbols: fixed ones come from the preset (d: context dim,
+s: state dim, a: action dim), free ones (T, n, m, p) must agree across the fields of one message.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import MISSING, dataclass, field, fields
+from typing import Any, ClassVar, Mapping
+
+import numpy as np
+
+from protocol.codec import ProtocolError, decode, encode
+from protocol.episode import Episode
+from protocol.keys import MAX_NAME_LEN, check_name
+from protocol.presets import PRESETS, Preset
+
+__all__ = [
+    "PROTOCOL_VERSION", "ProtocolError", "Hello", "Welcome", "ContextBatch", "EpisodeMessage", "Ack",
+    "EvaluationMessage", "Status", "Message", "KINDS", "Limits", "limits_for", "largest_limit",
+    "to_bytes", "from_bytes",
+]
+
+PROTOCOL_VERSION = 1
+SMALL_MESSAGE_BYTES = 64 * 1024
+MAX_TEXT_LEN = 256
+INT64_MAX = 2**63 - 1
+F64 = (np.dtype("<f8"),)
+FLOAT = (np.dtype("<f8"), np.dtype("<f4"))  # trajectories keep the student's dtype (often float32)
+I64 = (np.dtype("<i8"),)
+BOOL = (np.dtype("|b1"),)
+
+
+class _Checker:
+    """Per-message validation state: the preset and the free dimensions bound so far."""
+
+    def __init__(self, preset: Preset) -> None:
+        self.preset = preset
+        self.dims: dict[str, int] = {}
+        self.fixed = {"d": preset.context_space.dim, "s": preset.state_dim, "a": preset.action_dim}
+        self.ranges = {"T": (1, preset.max_episode_steps), "n": (1, None), "m": (1, None), "p": (0, None)}
+
+
+# --- field specs ---------------------------------------------------------------------------------
+
+
+class Name:
+    def check(self, value: Any, path: str, ctx: _Checker) -> str:
+        return check_name(value, path)
+
+    def wire(self, value: Any) -> Any:
+        return value
+
+
+@dataclass(frozen=True)
+class Int:
+    minimum: int = 0
+
+    def check(self, value: Any, path: str, ctx: _Checker) -> int:
+        if type(value) is not int:
+            raise ProtocolError(path, f"expected an int, got {type(value).__name__}")
+        if not self.minimum <= value <= INT64_MAX:
+            raise ProtocolError(path, f"{value} outside [{self.minimum}, 2**63-1]")
+        return value
+
+    def wire(self, value: Any) -> Any:
+        return int(value) if isinstance(value, (int, np.integer)) and not isinstance(value, bool) else value
+
+
+@dataclass(frozen=True)
+class Float:
+    allow_nan: bool = False
+
+    def check(self, value: Any, path: str, ctx: _Checker) -> float:
+        if type(value) is not float:
+            raise ProtocolError(path, f"expected a float, got {type(value).__name__}")
+        if math.isnan(value) and not self.allow_nan:
+            raise ProtocolError(path, "is NaN", "not_finite")
+        if math.isinf(value):
+            raise ProtocolError(path, "is infinite", "not_finite")
+        return value
+
+    def wire(self, value: Any) -> Any:
+        numeric = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+        return float(value) if numeric else value
+
+
+class Bool:
+    def check(self, value: Any, path: str, ctx: _Checker) -> bool:
+        if type(value) is not bool:
+            raise ProtocolError(path, f"expected a bool, got {type(value).__name__}")
+        return value
+
+    def wire(self, value: Any) -> Any:
+        return bool(value) if isinstance(value, (bool, np.bool_)) else value
+
+
+def _check_text(value: Any, path: str) -> str:
+    if not isinstance(value, str):
+        raise ProtocolError(path, f"expected a string, got {type(value).__name__}")
+    if len(value) > MAX_TEXT_LEN or not value.isprintable():
+        raise ProtocolError(path, f"text must be printable and at most {MAX_TEXT_LEN} characters")
+    return value
+
+
+class Text:
+    def check(self, value: Any, path: str, ctx: _Checker) -> str:
+        return _check_text(value, path)
+
+    def wire(self, value: Any) -> Any:
+        return value
+
+
+class ConfigMap:
+    """A flat str -> primitive map (str, int, float, bool): the run's resolved configuration."""
+
+    def check(self, value: Any, path: str, ctx: _Checker) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            raise ProtocolError(path, f"expected a map, got {type(value).__name__}")
+        for key, item in value.items():
+            check_name(key, f"{path}[key]")
+            item_path = f"{path}[{key!r}]"
+            if isinstance(item, str):
+                _check_text(item, item_path)
+            elif isinstance(item, float):
+                Float().check(item, item_path, ctx)
+            elif type(item) is int:
+                Int(minimum=-INT64_MAX - 1).check(item, item_path, ctx)
+            elif type(item) is not bool:
+                raise ProtocolError(item_path, f"expected str, int, float or bool, got {type(item).__name__}")
+        return value
+
+    def wire(self, value: Any) -> Any:
+        return {k: v.item() if isinstance(v, np.generic) else v for k, v in value.items()}
+
+
+@dataclass(frozen=True)
+class Array:
+    dtypes: tuple[np.dtype, ...]
+    dims: tuple[str, ...]
+    finite: bool = False
+    nonneg: bool = False
+    in_context_space: bool = False
+
+    def check(self, value: Any, path: str, ctx: _Checker) -> np.ndarray:
+        if not isinstance(value, np.ndarray):
+            raise ProtocolError(path, f"expected an array, got {type(value).__name__}")
+        if value.dtype not in self.dtypes:
+            allowed = " or ".join(str(d) for d in self.dtypes)
+            raise ProtocolError(path, f"dtype {value.dtype} where {allowed} is required", "bad_dtype")
+        self._check_shape(value.shape, path, ctx)
+        if self.finite and not np.isfinite(value).all():
+            raise ProtocolError(path, "contains NaN" if np.isnan(value).any() else "contains inf", "not_finite")
+        if self.nonneg and (value < 0).any():
+            raise ProtocolError(path, "contains negative values")
+        if self.in_context_space:
+            inside = ctx.preset.context_space.contains(value.reshape(-1, ctx.fixed["d"]))
+            if not inside.all():
+                row = int(np.argmin(inside))
+                raise ProtocolError(path, f"context {row} outside the bounds of {ctx.preset.name}", "out_of_bounds")
+        return value
+
+    def _check_shape(self, shape: tuple[int, ...], path: str, ctx: _Checker) -> None:
+        symbols = "[" + ", ".join(self.dims) + "]"
+        if len(shape) != len(self.dims):
+            raise ProtocolError(path, f"shape {list(shape)} is not {symbols}", "bad_shape")
+        for size, symbol in zip(shape, self.dims):
+            expected = ctx.fixed.get(symbol, ctx.dims.get(symbol))
+            if expected is not None and size != expected:
+                raise ProtocolError(path, f"shape {list(shape)}: {symbol} must be {expected}", "bad_shape")
+            if symbol in ctx.ranges:
+                low, high = ctx.ranges[symbol]
+                if size < low or (high is not None and size > high):
+                    bound = f"[{low}, {high}]" if high is not None else f">= {low}"
+                    raise ProtocolError(path, f"shape {list(shape)}: {symbol}={size} not in {bound}", "bad_shape")
+                ctx.dims[symbol] = size
+
+    def wire(self, value: Any) -> Any:
+        array = np.asarray(value)
+        if array.dtype not in self.dtypes and np.can_cast(array.dtype, self.dtypes[0], "same_kind"):
+            array = array.astype(self.dtypes[0])
+        return array
+
+
+def _f(spec: Any, default: Any = MISSING) -> Any:
+    return field(default=default, metadata={"spec": spec})
+
+
+def _version() -> Any:
+    return _f(Int(), PROTOCOL_VERSION)
+
+
+# --- messages ------------------------------------------------------------------------------------
+
+
+@dataclass(eq=False)
+class Hello:
+    """Worker -> teacher (query payload on `hello`): a worker asks to serve a run."""
+
+    kind: ClassVar[str] = "hello"
+    worker_id: str = _f(Name())
+    run_id: str = _f(Name())
+    preset: str = _f(Name())
+    version: int = _version()
+
+
+@dataclass(eq=False)
+class Welcome:
+    """Teacher -> worker (reply to Hello). last_acked_seq is -1 when nothing of this worker is acknowledged."""
+
+    kind: ClassVar[str] = "welcome"
+    run_id: str = _f(Name())
+    accepted: bool = _f(Bool())
+    reason: str = _f(Text())
+    config: dict[str, Any] = _f(ConfigMap())
+    last_acked_seq: int = _f(Int(minimum=-1))
+    version: int = _version()
+
+
+@dataclass(eq=False)
+class ContextBatch:
+    """Teacher -> worker: contexts to train on, each with its id and the distribution version it came from."""
+
+    kind: ClassVar[str] = "contexts"
+    run_id: str = _f(Name())
+    contexts: np.ndarray = _f(Array(F64, ("n", "d"), finite=True, in_context_space=True))
+    context_ids: np.ndarray = _f(Array(I64, ("n",), nonneg=True))
+    distribution_versions: np.ndarray = _f(Array(I64, ("n",), nonneg=True))
+    version: int = _version()
+
+
+@dataclass(eq=False)
+class EpisodeMessage:
+    """Worker -> teacher: one finished episode; seq counts this worker's episodes from 0."""
+
+    kind: ClassVar[str] = "episode"
+    run_id: str = _f(Name())
+    worker_id: str = _f(Name())
+    seq: int = _f(Int())
+    context_id: int = _f(Int())
+    distribution_version: int = _f(Int())
+    context: np.ndarray = _f(Array(F64, ("d",), finite=True, in_context_space=True))
+    states: np.ndarray = _f(Array(FLOAT, ("T", "s"), finite=True))
+    actions: np.ndarray = _f(Array(FLOAT, ("T", "a"), finite=True))
+    rewards: np.ndarray = _f(Array(FLOAT, ("T",), finite=True))
+    next_states: np.ndarray = _f(Array(FLOAT, ("T", "s"), finite=True))
+    dones: np.ndarray = _f(Array(BOOL, ("T",)))
+    discounted_return: float = _f(Float())
+    undiscounted_return: float = _f(Float())
+    success: bool = _f(Bool())
+    version: int = _version()
+
+    @classmethod
+    def from_episode(cls, run_id: str, worker_id: str, seq: int, context_id: int,
+                     distribution_version: int, episode: Episode) -> EpisodeMessage:
+        return cls(run_id, worker_id, seq, context_id, distribution_version, episode.context, episode.states,
+                   episode.actions, episode.rewards, episode.next_states, episode.dones,
+                   episode.discounted_return, episode.undiscounted_return, episode.success)
+
+    def to_episode(self) -> Episode:
+        return Episode(self.context, self.states, self.actions, self.rewards, self.next_states, self.dones,
+                       self.discounted_return, self.undiscounted_return, self.success)
+
+
+@dataclass(eq=False)
+class Ack:
+    """Teacher -> worker: these sequence numbers are durable on the teacher; the worker may forget them."""
+
+    kind: ClassVar[str] = "ack"
+    run_id: str = _f(Name())
+    worker_id: str = _f(Name())
+    seqs: np.ndarray = _f(Array(I64, ("n",), nonneg=True))
+    version: int = _version()
+
+
+@dataclass(eq=False)
+class EvaluationMessage:
+    """Worker -> teacher: returns of one evaluation on the preset's evaluation set."""
+
+    kind: ClassVar[str] = "evaluation"
+    run_id: str = _f(Name())
+    worker_id: str = _f(Name())
+    epoch: int = _f(Int())
+    env_steps: int = _f(Int())
+    discounted_returns: np.ndarray = _f(Array(F64, ("m",), finite=True))
+    undiscounted_returns: np.ndarray = _f(Array(F64, ("m",), finite=True))
+    successes: np.ndarray = _f(Array(BOOL, ("m",)))
+    version: int = _version()
+
+
+@dataclass(eq=False)
+class Status:
+    """Teacher -> anyone: progress of a run. last_eval_return is NaN until the first evaluation."""
+
+    kind: ClassVar[str] = "status"
+    run_id: str = _f(Name())
+    epoch: int = _f(Int())
+    env_steps: int = _f(Int())
+    episodes_applied: int = _f(Int())
+    updates: int = _f(Int())
+    w2_to_target: float = _f(Float())
+    threshold_reached: bool = _f(Bool())
+    particles: np.ndarray = _f(Array(F64, ("p", "d"), finite=True, in_context_space=True))
+    last_eval_return: float = _f(Float(allow_nan=True))
+    state_hash: str = _f(Text(), "")  # digest of the curriculum's whole state (teacher_service.state_hash)
+    rejections: dict[str, Any] = field(default_factory=dict, metadata={"spec": ConfigMap()})  # reason -> count
+    version: int = _version()
+
+
+Message = Hello | Welcome | ContextBatch | EpisodeMessage | Ack | EvaluationMessage | Status
+KINDS: dict[str, type] = {cls.kind: cls for cls in
+                          (Hello, Welcome, ContextBatch, EpisodeMessage, Ack, EvaluationMessage, Status)}
+
+
+# --- size limits ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What a run's messages may be: its preset (for shapes and bounds) and a byte limit per kind."""
+
+    preset: Preset
+    max_bytes: Mapping[str, int]
+
+    def for_kind(self, kind: str) -> int:
+        if kind not in self.max_bytes:
+            raise ValueError(f"unknown message kind {kind!r}; known: {sorted(self.max_bytes)}")
+        return self.max_bytes[kind]
+
+    @property
+    def largest(self) -> int:
+        return max(self.max_bytes.values())
+
+
+def _headroom(size: int) -> int:
+    return int(size * 1.25) + 4096
+
+
+def limits_for(preset: Preset) -> Limits:
+    """Limits of a preset: episodes sized from a maximum-length episode, status from its particle count."""
+    name, big = "x" * MAX_NAME_LEN, INT64_MAX
+    t, s, a, d = preset.max_episode_steps, preset.state_dim, preset.action_dim, preset.context_space.dim
+    episode = EpisodeMessage(name, name, big, big, big, preset.context_space.lb, np.zeros((t, s)),
+                             np.zeros((t, a)), np.zeros(t), np.zeros((t, s)), np.zeros(t, bool), 0.0, 0.0, True)
+    status = Status(name, big, big, big, big, 0.0, True,
+                    np.tile(preset.context_space.lb, (preset.currot.n_particles, 1)), 0.0)
+    max_bytes = dict.fromkeys(KINDS, SMALL_MESSAGE_BYTES)
+    max_bytes["episode"] = _headroom(len(to_bytes(episode)))
+    max_bytes["status"] = max(SMALL_MESSAGE_BYTES, _headroom(len(to_bytes(status))))
+    return Limits(preset, max_bytes)
+
+
+def largest_limit() -> int:
+    """The largest message any registered preset allows: what Zenoh's own message size limit must admit."""
+    return max(limits_for(preset).largest for preset in PRESETS.values())
+
+
+# --- bytes ---------------------------------------------------------------------------------------
+
+
+def to_bytes(message: Message) -> bytes:
+    """Encode a message; numbers and arrays are normalised to their wire types (e.g. a list of seqs)."""
+    if KINDS.get(getattr(message, "kind", None)) is not type(message):
+        raise TypeError(f"not a protocol message: {type(message).__name__}")
+    wire = {"kind": message.kind}
+    for f in fields(message):
+        wire[f.name] = f.metadata["spec"].wire(getattr(message, f.name))
+    return encode(wire)
+
+
+def from_bytes(data: bytes, expected_kind: str, limits: Limits) -> Message:
+    """Decode and validate a message of `expected_kind`; any problem is a ProtocolError naming the field."""
+    obj = decode(data, limits.for_kind(expected_kind), expected_kind)
+    if not isinstance(obj, dict):
+        raise ProtocolError(expected_kind, f"message is a {type(obj).__name__}, not a map", "undecodable")
+    version = obj.get("version")
+    if type(version) is not int:
+        raise ProtocolError(f"{expected_kind}.version", "missing or not an int", "bad_version")
+    if version != PROTOCOL_VERSION:
+        raise ProtocolError(f"{expected_kind}.version", f"peer speaks protocol version {version}, "
+                            f"this side speaks version {PROTOCOL_VERSION}", "bad_version")
+    kind = obj.get("kind")
+    if kind not in KINDS:
+        raise ProtocolError(f"{expected_kind}.kind", f"unknown message kind {str(kind)[:64]!r}", "unknown_kind")
+    if kind != expected_kind:
+        raise ProtocolError(f"{expected_kind}.kind", f"got a {kind!r} message", "wrong_kind")
+    cls = KINDS[kind]
+    specs = {f.name: f.metadata["spec"] for f in fields(cls)}
+    unknown = sorted(repr(key) for key in set(obj) - set(specs) - {"kind"})
+    if unknown:
+        raise ProtocolError(kind, f"unknown fields {unknown[:8]}")
+    checker = _Checker(limits.preset)
+    values = {}
+    for name, spec in specs.items():
+        if name not in obj:
+            raise ProtocolError(f"{kind}.{name}", "missing")
+        values[name] = spec.check(obj[name], f"{kind}.{name}", checker)
+    return cls(**values)

@@ -1,0 +1,200 @@
+"""The student worker process: joins one run over Zenoh and trains its learner on the contexts it is dealt.
+
+Episodes are published reliably with congestion control BLOCK and kept until the teacher acknowledges
+them; unacknowledged ones are sent again after a while and whenever the teacher's token reappears.
+Zenoh callbacks only enqueue; everything else happens on the training thread.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import socket
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from protocol.codec import ProtocolError
+from protocol.episode import Episode
+from protocol.keys import RunKeys
+from protocol.messages import EpisodeMessage, EvaluationMessage, Hello, Limits, from_bytes, limits_for, to_bytes
+from protocol.presets import get_preset
+from protocol.runspec import RunSpec
+from student_worker.evaluation import EvaluationResult
+from student_worker.training import Student
+
+log = logging.getLogger("cpdrl.worker")
+BLOCK, RELIABLE = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
+RESEND_AFTER_S = 5.0
+POLL_S = 0.2
+
+
+class WorkerRefused(RuntimeError):
+    """The teacher will not let this worker serve the run (wrong preset, protocol version, unknown run)."""
+
+
+def default_worker_id() -> str:
+    host = "".join(ch if ch.isalnum() or ch in "-_." else "-" for ch in socket.gethostname())[:40]
+    return f"{host}-{os.getpid()}"
+
+
+@dataclass
+class _Unacked:
+    payload: bytes
+    sent_at: float
+
+
+class StudentWorker:
+    def __init__(
+        self, session: zenoh.Session, namespace: str, run_id: str, preset: str, out_dir: Path,
+        worker_id: str | None = None, join_timeout_s: float = 120.0,
+    ) -> None:
+        self.zenoh = session
+        self.keys = RunKeys(namespace, run_id)
+        self.worker_id = worker_id or default_worker_id()
+        self.preset_name = preset
+        self.limits: Limits = limits_for(get_preset(preset))
+        self.out_dir = Path(out_dir) / run_id / "student"
+        self.join_timeout_s = join_timeout_s
+        self.inbox: queue.Queue[tuple[str, Any]] = queue.Queue()
+        self.contexts: deque[tuple[int, np.ndarray, int]] = deque()
+        self.seen_context_ids: set[int] = set()
+        self.unacked: dict[int, _Unacked] = {}
+        self.seq = 0
+        self.current: tuple[int, int] | None = None  # (context_id, distribution version) of the episode in progress
+        self.acked_total = 0
+        self.student: Student | None = None
+        put = self.inbox.put
+        self._handles = [
+            session.declare_subscriber(self.keys.contexts(self.worker_id), lambda s: put(("contexts", s.payload.to_bytes()))),
+            session.declare_subscriber(self.keys.acks(self.worker_id), lambda s: put(("ack", s.payload.to_bytes()))),
+            session.liveliness().declare_subscriber(self.keys.alive_teacher, lambda s: put(("teacher", s.kind)), history=True),
+        ]
+        self.token = session.liveliness().declare_token(self.keys.alive_worker(self.worker_id))
+        self.episodes = session.declare_publisher(self.keys.episodes, congestion_control=BLOCK, reliability=RELIABLE)
+        self.evaluations = session.declare_publisher(self.keys.eval, congestion_control=BLOCK, reliability=RELIABLE)
+
+    # -- joining ---------------------------------------------------------------------------------
+
+    def join(self) -> RunSpec:
+        """Ask the teacher for the run until it answers; a refusal other than 'busy' is final."""
+        hello = to_bytes(Hello(self.worker_id, self.keys.run_id, self.preset_name))
+        deadline = time.monotonic() + self.join_timeout_s
+        last_reason = "no teacher answered"
+        while time.monotonic() < deadline:
+            for reply in self.zenoh.get(self.keys.hello, payload=hello, timeout=2.0):
+                if reply.ok is None:
+                    raise WorkerRefused(f"teacher refused run {self.keys.run_id}: {reply.err.payload.to_bytes().decode(errors='replace')}")
+                welcome = from_bytes(reply.ok.payload.to_bytes(), "welcome", self.limits)
+                if welcome.accepted:
+                    spec = RunSpec.from_config(welcome.config)
+                    self.seq = welcome.last_acked_seq + 1
+                    log.info("joined run %s as %s", spec.run_id, self.worker_id)
+                    return spec
+                if "live worker" not in welcome.reason:
+                    raise WorkerRefused(welcome.reason)
+                last_reason = welcome.reason  # the previous worker's token may not have gone yet
+            time.sleep(0.5)
+        raise TimeoutError(f"could not join run {self.keys.run_id} within {self.join_timeout_s:.0f} s: {last_reason}")
+
+    # -- what the Student calls ------------------------------------------------------------------
+
+    def next_context(self) -> np.ndarray:
+        """Block until the teacher has dealt a context (this is where the credit window can make us wait)."""
+        while not self.contexts:
+            self.poll(timeout=POLL_S)
+        context_id, context, version = self.contexts.popleft()
+        self.current = (context_id, version)
+        return context
+
+    def on_episode(self, context: np.ndarray, episode: Episode) -> None:
+        assert self.current is not None, "an episode ended without a context"
+        context_id, version = self.current
+        message = EpisodeMessage.from_episode(self.keys.run_id, self.worker_id, self.seq, context_id, version, episode)
+        payload = to_bytes(message)
+        self.unacked[self.seq] = _Unacked(payload, time.monotonic())
+        self.episodes.put(payload)
+        self.seq += 1
+        self.poll(timeout=0.0)
+
+    def on_evaluation(self, epoch: int, env_steps: int, result: EvaluationResult) -> None:
+        message = EvaluationMessage(
+            self.keys.run_id, self.worker_id, epoch, env_steps,
+            result.discounted_returns, result.undiscounted_returns, result.successes,
+        )
+        self.evaluations.put(to_bytes(message))
+        self.checkpoint()
+
+    # -- the inbox -------------------------------------------------------------------------------
+
+    def poll(self, timeout: float) -> None:
+        try:
+            item = self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait()
+        except queue.Empty:
+            item = None
+        while item is not None:
+            self._handle(*item)
+            try:
+                item = self.inbox.get_nowait()
+            except queue.Empty:
+                item = None
+        now = time.monotonic()
+        for entry in self.unacked.values():
+            if now - entry.sent_at > RESEND_AFTER_S:
+                self._resend(entry, now)
+
+    def _handle(self, kind: str, payload: Any) -> None:
+        try:
+            if kind == "contexts":
+                batch = from_bytes(payload, "contexts", self.limits)
+                for context, context_id, version in zip(batch.contexts, batch.context_ids, batch.distribution_versions):
+                    if int(context_id) not in self.seen_context_ids:
+                        self.seen_context_ids.add(int(context_id))
+                        self.contexts.append((int(context_id), context.copy(), int(version)))
+            elif kind == "ack":
+                ack = from_bytes(payload, "ack", self.limits)
+                for seq in ack.seqs.tolist():
+                    if self.unacked.pop(seq, None) is not None:
+                        self.acked_total += 1
+            elif kind == "teacher" and payload == zenoh.SampleKind.PUT:
+                now = time.monotonic()
+                for entry in self.unacked.values():
+                    self._resend(entry, now)
+        except ProtocolError as error:
+            log.warning("ignored a bad %s message from the teacher: %s", kind, error)
+
+    def _resend(self, entry: _Unacked, now: float) -> None:
+        entry.sent_at = now
+        self.episodes.put(entry.payload)
+
+    # -- the whole run ---------------------------------------------------------------------------
+
+    def run(self, ack_timeout_s: float = 60.0) -> RunSpec:
+        """Join, train the run's epochs, checkpoint at every evaluation, wait for the last acks."""
+        spec = self.join()
+        self.student = Student(spec.resolved_preset(), spec.seed, self.next_context, self.on_episode, self.on_evaluation)
+        self.student.train(spec.epochs)
+        self.checkpoint()
+        deadline = time.monotonic() + ack_timeout_s
+        while self.unacked and time.monotonic() < deadline:
+            self.poll(timeout=POLL_S)
+        if self.unacked:
+            raise TimeoutError(f"{len(self.unacked)} episodes still unacknowledged after {ack_timeout_s:.0f} s")
+        return spec
+
+    def checkpoint(self) -> None:
+        """The SB3 model, saved to a temporary file and renamed, so a crash never leaves half a file."""
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = self.out_dir / "model.tmp.zip"
+        self.student.model.save(tmp)
+        os.replace(tmp, self.out_dir / "model.zip")
+
+    def close(self) -> None:
+        self.token.undeclare()
+        for handle in self._handles:
+            handle.undeclare()

@@ -1,0 +1,198 @@
+"""One run on the teacher: its curriculum behind the credit window, and the delivery rules around it.
+
+Pure bookkeeping, no Zenoh: episodes are applied exactly once, in each worker's sequence order (one
+ahead of a gap is held back); a context completed twice keeps the first arrival; contexts a lost worker
+held are taken back and dealt again to the next worker that joins.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from protocol.messages import ContextBatch, EpisodeMessage, EvaluationMessage, Welcome, to_bytes
+from protocol.presets import Preset
+from protocol.runspec import RunSpec
+from teacher_service.curricula import make_curriculum
+from teacher_service.dealer import ContextDealer, DealtContext
+from teacher_service.state_hash import state_digest
+
+
+@dataclass
+class Outcome:
+    """What handling one message asks the service to do: durable records first, then acks and sends."""
+
+    log_records: list[bytes] = field(default_factory=list)
+    acks: dict[str, list[int]] = field(default_factory=dict)  # worker -> seqs, sent after the log is synced
+    contexts: list[DealtContext] = field(default_factory=list)  # for the run's current worker
+    updated: bool = False  # the distribution changed (checkpoint, metrics)
+
+    def merge(self, other: "Outcome") -> None:
+        self.log_records += other.log_records
+        for worker, seqs in other.acks.items():
+            self.acks.setdefault(worker, []).extend(seqs)
+        self.contexts += other.contexts
+        self.updated |= other.updated
+
+
+class RunSession:
+    def __init__(self, spec: RunSpec) -> None:
+        self.spec = spec
+        self.preset: Preset = spec.resolved_preset()
+        self.curriculum = make_curriculum(spec.method, self.preset, spec.seed, **spec.curriculum)
+        self.dealer = ContextDealer(self.curriculum, spec.window)
+        self.worker: str | None = None
+        self.next_seq: dict[str, int] = {}
+        self.held: dict[str, dict[int, EpisodeMessage]] = {}
+        self.outstanding: dict[int, DealtContext] = {d.context_id: d for d in self.dealer.initial()}
+        self.completed: set[int] = set()
+        self.counts: Counter[str] = Counter()
+        self.env_steps = 0
+        self.last_eval_return = float("nan")
+        self.last_eval_epoch = 0
+        self.update_rows: list[dict[str, Any]] = []  # one per distribution update, drained by the service
+        self.trace_rows: list[dict[str, Any]] = []  # one per applied episode: the curriculum trace
+
+    # -- workers ---------------------------------------------------------------------------------
+
+    def join(self, worker_id: str, preset: str) -> tuple[Welcome, list[DealtContext]]:
+        """A worker asks to serve this run: one learner at a time, so a second live one is refused."""
+        def refuse(reason: str) -> tuple[Welcome, list[DealtContext]]:
+            self.counts["join_refused"] += 1
+            return Welcome(self.spec.run_id, False, reason, {}, -1), []
+
+        if preset != self.spec.preset:
+            return refuse(f"run {self.spec.run_id} uses preset {self.spec.preset!r}, the worker has {preset!r}")
+        if self.worker not in (None, worker_id):
+            return refuse(f"run {self.spec.run_id} already has a live worker ({self.worker})")
+        self.worker = worker_id
+        self.next_seq.setdefault(worker_id, 0)
+        welcome = Welcome(self.spec.run_id, True, "", self.spec.to_config(), self.next_seq[worker_id] - 1)
+        return welcome, sorted(self.outstanding.values(), key=lambda d: d.context_id)
+
+    def worker_lost(self, worker_id: str) -> None:
+        """Its outstanding contexts stay outstanding: they go to the next worker that joins."""
+        if self.worker == worker_id:
+            self.worker = None
+            self.counts["workers_lost"] += 1
+        self.held.pop(worker_id, None)
+
+    # -- episodes --------------------------------------------------------------------------------
+
+    def receive_episode(self, message: EpisodeMessage, raw: bytes) -> Outcome:
+        worker = message.worker_id
+        if worker not in self.next_seq:
+            self.counts["rejected_unknown_worker"] += 1
+            return Outcome()
+        expected = self.next_seq[worker]
+        if message.seq < expected:
+            self.counts["duplicate_episodes"] += 1
+            return Outcome(acks={worker: [message.seq]})  # its ack may have been lost: ack again
+        if message.seq > expected:
+            self.held.setdefault(worker, {})[message.seq] = message
+            self.counts["held_back"] += 1
+            return Outcome()
+        outcome = self._apply_in_order(message, raw)
+        pending = self.held.get(worker, {})
+        while self.next_seq[worker] in pending:
+            held = pending.pop(self.next_seq[worker])
+            outcome.merge(self._apply_in_order(held, None))
+        return outcome
+
+    def _apply_in_order(self, message: EpisodeMessage, raw: bytes | None) -> Outcome:
+        worker = message.worker_id
+        dealt = self.outstanding.get(message.context_id)
+        if dealt is None:
+            if message.context_id in self.completed:
+                self.counts["context_completed_twice"] += 1
+                self.next_seq[worker] += 1
+                return Outcome(acks={worker: [message.seq]})
+            self.counts["rejected_unknown_context"] += 1
+            return Outcome()
+        if not np.array_equal(dealt.context, message.context):
+            self.counts["rejected_context_mismatch"] += 1
+            return Outcome()
+        self.next_seq[worker] += 1
+        version = self.curriculum.version
+        new = self.dealer.apply(message.to_episode())
+        del self.outstanding[message.context_id]
+        self.completed.add(message.context_id)
+        self.outstanding[new.context_id] = new
+        self.env_steps += message.rewards.shape[0]
+        self.counts["episodes_applied"] += 1
+        self.trace_rows.append(self.trace_row(message))
+        updated = self.curriculum.version != version
+        if updated:
+            self.update_rows.append(self.update_row())
+        record = raw if raw is not None else to_bytes(message)
+        sends = [new] if self.worker is not None else []
+        return Outcome([record], {worker: [message.seq]}, sends, updated)
+
+    def trace_row(self, message: EpisodeMessage) -> dict[str, Any]:
+        names = self.preset.context_space.names
+        return {
+            "episode": self.dealer.applied - 1,
+            "context_id": message.context_id,
+            "distribution_version": message.distribution_version,
+            **{name: float(v) for name, v in zip(names, message.context)},
+            "return": message.discounted_return if self.preset.currot.return_kind == "discounted" else message.undiscounted_return,
+            "length": int(message.rewards.shape[0]),
+            "success": bool(message.success),
+        }
+
+    def update_row(self) -> dict[str, Any]:
+        """The metrics of the update just made, with the digest of the whole curriculum state after it."""
+        return {
+            "episodes": self.dealer.applied,
+            "env_steps": self.env_steps,
+            "state_hash": state_digest(self.curriculum.state_dict()),
+            **self.curriculum.metrics(),
+        }
+
+    # -- evaluations and status ------------------------------------------------------------------
+
+    def receive_evaluation(self, message: EvaluationMessage) -> dict[str, Any] | None:
+        if message.worker_id not in self.next_seq:
+            self.counts["rejected_unknown_worker"] += 1
+            return None
+        returns = (
+            message.discounted_returns if self.preset.eval_return_kind == "discounted" else message.undiscounted_returns
+        )
+        self.last_eval_return = float(np.mean(returns))
+        self.last_eval_epoch = message.epoch
+        self.counts["evaluations"] += 1
+        return {
+            "epoch": message.epoch,
+            "env_steps": message.env_steps,
+            "return": self.last_eval_return,
+            "success_rate": float(np.mean(message.successes)),
+            "episodes": int(returns.shape[0]),
+        }
+
+    @property
+    def epoch(self) -> int:
+        return self.env_steps // self.preset.epoch_steps
+
+    def context_batch(self, contexts: list[DealtContext]) -> ContextBatch:
+        return ContextBatch(
+            self.spec.run_id,
+            np.stack([d.context for d in contexts]).astype(np.float64),
+            np.array([d.context_id for d in contexts], dtype=np.int64),
+            np.array([d.version for d in contexts], dtype=np.int64),
+        )
+
+    # -- persistence -----------------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "curriculum": self.curriculum.state_dict(),
+            "dealer": self.dealer.state_dict(),
+            "next_seq": dict(self.next_seq),
+            "outstanding": [(d.context_id, d.context.copy(), d.version) for d in self.outstanding.values()],
+            "completed": sorted(self.completed),
+            "counts": dict(self.counts),
+            "env_steps": self.env_steps,
+        }
+

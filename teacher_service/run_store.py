@@ -1,0 +1,144 @@
+"""A run's directory on the teacher side: config, episode log, metrics, evaluations, checkpoints.
+
+Everything that must survive a crash is written durably: the episode log is fsynced before an episode
+is acknowledged, checkpoints are written to a temporary file, fsynced and renamed.
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import os
+import struct
+from pathlib import Path
+from typing import Any, Iterator
+
+import torch
+
+_RECORD_HEADER = struct.Struct("<I")
+
+
+def config_hash(config: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+class EpisodeLog:
+    """Append-only, length-prefixed records; `sync()` makes everything appended so far durable."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._file = open(path, "ab")
+
+    def append(self, record: bytes) -> None:
+        self._file.write(_RECORD_HEADER.pack(len(record)) + record)
+
+    def sync(self) -> None:
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def close(self) -> None:
+        self._file.close()
+
+    @staticmethod
+    def read(path: Path) -> Iterator[bytes]:
+        """Every complete record; a torn last record (a crash mid-append) is ignored."""
+        data = path.read_bytes() if path.exists() else b""
+        offset = 0
+        while offset + _RECORD_HEADER.size <= len(data):
+            (size,) = _RECORD_HEADER.unpack_from(data, offset)
+            end = offset + _RECORD_HEADER.size + size
+            if end > len(data):
+                return
+            yield data[offset + _RECORD_HEADER.size : end]
+            offset = end
+
+
+class CsvLog:
+    """Rows of scalars; the header grows (the file is rewritten) if a later row brings new names."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.rows: list[dict[str, Any]] = []
+        if path.exists():
+            with open(path, newline="") as f:
+                self.rows = list(csv.DictReader(f))
+        self.fields: list[str] = list(self.rows[0].keys()) if self.rows else []
+
+    def append(self, row: dict[str, Any]) -> None:
+        self.rows.append(row)
+        new = [k for k in row if k not in self.fields]
+        if new or not self.path.exists():
+            self.fields += new
+            self._rewrite()
+        else:
+            with open(self.path, "a", newline="") as f:
+                csv.DictWriter(f, self.fields).writerow(row)
+
+    def _rewrite(self) -> None:
+        with open(self.path, "w", newline="") as f:
+            writer = csv.DictWriter(f, self.fields)
+            writer.writeheader()
+            writer.writerows(self.rows)
+
+
+class RunStore:
+    """The files of one run under `root/<run_id>/`."""
+
+    def __init__(self, root: Path, run_id: str, config: dict[str, Any]) -> None:
+        self.dir = Path(root) / run_id
+        (self.dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+        self.config_hash = config_hash(config)
+        atomic_write(
+            self.dir / "config.json",
+            json.dumps({"config": config, "config_hash": self.config_hash}, indent=2, sort_keys=True).encode(),
+        )
+        self.episodes = EpisodeLog(self.dir / "episodes.log")
+        self.metrics = CsvLog(self.dir / "metrics.csv")
+        self.evaluations = CsvLog(self.dir / "evaluations.csv")
+        self.trace = CsvLog(self.dir / "trace.csv")
+        self._tensorboard = None
+
+    def log_metrics(self, row: dict[str, Any]) -> None:
+        """One row per distribution update (CSV); its numbers also go to TensorBoard by episode count."""
+        self.metrics.append(row)
+        writer = self._writer()
+        for name, value in row.items():
+            if name != "episodes" and isinstance(value, (int, float)):
+                writer.add_scalar(name, value, row["episodes"])
+        writer.flush()
+
+    def log_evaluation(self, row: dict[str, Any]) -> None:
+        self.evaluations.append(row)
+        self._writer().add_scalar("eval/return", row["return"], row["env_steps"])
+
+    def save_checkpoint(self, state: dict[str, Any]) -> None:
+        buffer = io.BytesIO()
+        torch.save({"config_hash": self.config_hash, **state}, buffer)
+        atomic_write(self.dir / "checkpoints" / "teacher.pt", buffer.getvalue())
+
+    def _writer(self):
+        if self._tensorboard is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tensorboard = SummaryWriter(str(self.dir / "tensorboard"))
+        return self._tensorboard
+
+    def close(self) -> None:
+        self.episodes.close()
+        if self._tensorboard is not None:
+            self._tensorboard.close()

@@ -1,0 +1,211 @@
+"""The teacher process: hosts many runs behind one Zenoh session.
+
+Zenoh callbacks only enqueue (DESIGN.md rule 4); one loop validates each message (rule 5), hands it to
+its run's RunSession, makes the episode log durable, and only then acknowledges and deals contexts.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from protocol.codec import ProtocolError
+from protocol.keys import NamespaceKeys, RunKeys, parse_key
+from protocol.messages import Ack, Limits, Status, from_bytes, limits_for, to_bytes
+from protocol.runspec import RunSpec
+from teacher_service.run_session import Outcome, RunSession
+from teacher_service.run_store import RunStore
+from teacher_service.state_hash import state_digest
+
+log = logging.getLogger("cpdrl.teacher")
+BLOCK, RELIABLE = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
+DRAIN = 256  # messages handled per loop turn before the log is synced and acks go out
+
+
+class HostedRun:
+    """A RunSession with its keys, limits, files and publishers."""
+
+    def __init__(self, spec: RunSpec, namespace: str, out_dir: Path, session: zenoh.Session) -> None:
+        self.session = RunSession(spec)
+        self.keys = RunKeys(namespace, spec.run_id)
+        self.limits: Limits = limits_for(self.session.preset)
+        self.store = RunStore(out_dir, spec.run_id, spec.to_config())
+        self.zenoh = session
+        self.token = session.liveliness().declare_token(self.keys.alive_teacher)
+        self.status_publisher = session.declare_publisher(self.keys.status)
+        self.publishers: dict[str, Any] = {}
+
+    def publisher(self, key: str) -> Any:
+        if key not in self.publishers:
+            self.publishers[key] = self.zenoh.declare_publisher(key, congestion_control=BLOCK, reliability=RELIABLE)
+        return self.publishers[key]
+
+    def status(self, rejections: Counter[str]) -> Status:
+        run = self.session
+        in_use = _contexts_in_use(run)
+        w2 = float(run.curriculum.metrics().get("curriculum/w2_to_target", 0.0))  # 0 before the first update
+        return Status(
+            run.spec.run_id, run.epoch, run.env_steps, run.dealer.applied, run.curriculum.version, w2,
+            bool(getattr(run.curriculum, "threshold_reached", False)), in_use, run.last_eval_return,
+            state_digest(run.curriculum.state_dict()), {**rejections, **run.counts},
+        )
+
+
+def _contexts_in_use(run: RunSession) -> np.ndarray:
+    try:
+        return np.asarray(run.curriculum.contexts_in_use(), dtype=np.float64).reshape(-1, run.preset.context_space.dim)
+    except (ValueError, NotImplementedError):  # a fixed distribution before its first window
+        return np.zeros((0, run.preset.context_space.dim))
+
+
+class TeacherService:
+    def __init__(
+        self, specs: list[RunSpec], namespace: str, out_dir: Path, session: zenoh.Session, status_period: float = 1.0
+    ) -> None:
+        ids = [s.run_id for s in specs]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"run ids must be unique: {ids}")
+        self.namespace = NamespaceKeys(namespace)
+        self.zenoh = session
+        self.inbox: queue.Queue[tuple[str, Any, Any]] = queue.Queue()
+        self.rejections: Counter[str] = Counter()
+        self.status_period = status_period
+        self.runs = {s.run_id: HostedRun(s, namespace, Path(out_dir), session) for s in specs}
+        put = self.inbox.put
+        self._handles = [
+            session.declare_queryable(self.namespace.hello, lambda q: put(("hello", str(q.key_expr), q))),
+            session.declare_subscriber(
+                self.namespace.episodes, lambda s: put(("episode", str(s.key_expr), s.payload.to_bytes()))
+            ),
+            session.declare_subscriber(
+                self.namespace.eval, lambda s: put(("evaluation", str(s.key_expr), s.payload.to_bytes()))
+            ),
+            session.liveliness().declare_subscriber(
+                self.namespace.alive_workers, lambda s: put(("alive", str(s.key_expr), s.kind)), history=True
+            ),
+        ]
+
+    # -- the loop --------------------------------------------------------------------------------
+
+    def serve(self, stop: threading.Event) -> None:
+        next_status = 0.0
+        try:
+            while not stop.is_set():
+                self.step(timeout=0.1)
+                if time.monotonic() >= next_status:
+                    self.publish_status()
+                    next_status = time.monotonic() + self.status_period
+        finally:
+            self.close()
+
+    def step(self, timeout: float) -> None:
+        """Handle what is waiting (up to DRAIN messages), then make it durable and answer."""
+        outcomes: dict[str, Outcome] = {}
+        try:
+            item = self.inbox.get(timeout=timeout)
+        except queue.Empty:
+            return
+        for _ in range(DRAIN):
+            self._handle(item, outcomes)
+            try:
+                item = self.inbox.get_nowait()
+            except queue.Empty:
+                break
+        for run_id, outcome in outcomes.items():
+            self._commit(self.runs[run_id], outcome)
+
+    def _handle(self, item: tuple[str, Any, Any], outcomes: dict[str, Outcome]) -> None:
+        kind, key, payload = item
+        try:
+            parsed = parse_key(key)
+            run = self.runs.get(parsed.run_id)
+            if run is None or parsed.namespace != self.namespace.namespace:
+                raise ProtocolError("key", f"no run {parsed.run_id!r} here", "unknown_run")
+            if kind == "hello":
+                self._hello(run, payload)
+            elif kind == "episode":
+                message = from_bytes(payload, "episode", run.limits)
+                self._check_run_id(message.run_id, parsed.run_id)
+                outcomes.setdefault(parsed.run_id, Outcome()).merge(run.session.receive_episode(message, payload))
+            elif kind == "evaluation":
+                message = from_bytes(payload, "evaluation", run.limits)
+                self._check_run_id(message.run_id, parsed.run_id)
+                row = run.session.receive_evaluation(message)
+                if row is not None:
+                    run.store.log_evaluation(row)
+            elif kind == "alive" and payload == zenoh.SampleKind.DELETE and parsed.worker_id:
+                run.session.worker_lost(parsed.worker_id)
+                log.info("run %s: worker %s gone; its contexts are taken back", parsed.run_id, parsed.worker_id)
+        except ProtocolError as error:
+            self.rejections[f"rejected_{error.reason_code}"] += 1
+            log.warning("rejected %s on %s: %s", kind, key[:120], error)
+            if kind == "hello":
+                _reply_error(payload, str(error))
+
+    def _check_run_id(self, run_id: str, key_run: str) -> None:
+        if run_id != key_run:
+            raise ProtocolError("run_id", f"{run_id!r} sent on the key of run {key_run!r}", "bad_field")
+
+    def _hello(self, run: HostedRun, query: Any) -> None:
+        raw = query.payload.to_bytes() if query.payload is not None else b""
+        hello = from_bytes(raw, "hello", run.limits)
+        self._check_run_id(hello.run_id, run.session.spec.run_id)
+        welcome, contexts = run.session.join(hello.worker_id, hello.preset)
+        with query:
+            query.reply(query.key_expr, to_bytes(welcome))
+        if welcome.accepted:
+            log.info("run %s: worker %s joined", hello.run_id, hello.worker_id)
+            if contexts:
+                run.publisher(run.keys.contexts(hello.worker_id)).put(to_bytes(run.session.context_batch(contexts)))
+        else:
+            log.warning("run %s: refused worker %s: %s", hello.run_id, hello.worker_id, welcome.reason)
+
+    def _commit(self, run: HostedRun, outcome: Outcome) -> None:
+        for record in outcome.log_records:
+            run.store.episodes.append(record)
+        if outcome.log_records:
+            run.store.episodes.sync()
+        for worker, seqs in outcome.acks.items():
+            ack = to_bytes(_ack(run, worker, seqs))
+            run.publisher(run.keys.acks(worker)).put(ack)
+        if outcome.contexts and run.session.worker is not None:
+            batch = run.session.context_batch(outcome.contexts)
+            run.publisher(run.keys.contexts(run.session.worker)).put(to_bytes(batch))
+        for row in run.session.trace_rows:
+            run.store.trace.append(row)
+        for row in run.session.update_rows:
+            run.store.log_metrics(row)
+        run.session.trace_rows.clear()
+        run.session.update_rows.clear()
+        if outcome.updated:
+            run.store.save_checkpoint(run.session.state_dict())
+
+    def publish_status(self) -> None:
+        for run in self.runs.values():
+            run.status_publisher.put(to_bytes(run.status(self.rejections)))
+
+    def close(self) -> None:
+        for run in self.runs.values():
+            run.store.save_checkpoint(run.session.state_dict())
+            run.store.close()
+        for handle in self._handles:
+            handle.undeclare()
+
+
+def _ack(run: HostedRun, worker: str, seqs: list[int]) -> Ack:
+    return Ack(run.session.spec.run_id, worker, np.array(sorted(seqs), dtype=np.int64))
+
+
+def _reply_error(query: Any, text: str) -> None:
+    try:
+        with query:
+            query.reply_err(text.encode())
+    except Exception:  # noqa: BLE001  a query that is already gone cannot be answered
+        log.debug("could not answer a rejected hello", exc_info=True)

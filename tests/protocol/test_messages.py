@@ -1,0 +1,300 @@
+"""Messages: every kind round-trips exactly, and every validation rule names its field and reason."""
+import math
+
+import msgpack
+import numpy as np
+import pytest
+
+from protocol import codec
+from protocol.codec import ProtocolError, decode, encode
+from protocol.episode import Episode
+from protocol.messages import (
+    KINDS, PROTOCOL_VERSION, SMALL_MESSAGE_BYTES, Ack, ContextBatch, EpisodeMessage, EvaluationMessage,
+    Hello, Limits, Status, Welcome, from_bytes, largest_limit, limits_for, to_bytes,
+)
+from protocol.presets import POINT_MASS
+
+LIMITS = limits_for(POINT_MASS)
+T_MAX = POINT_MASS.max_episode_steps
+
+
+def episode(t: int = 5, dtype=np.float64, **changes) -> EpisodeMessage:
+    rng = np.random.default_rng(t)
+    fields = dict(
+        run_id="pm-seed.0", worker_id="w_1", seq=3, context_id=7, distribution_version=2,
+        context=np.array([3.0, 0.5]), states=rng.standard_normal((t, 4)).astype(dtype),
+        actions=rng.standard_normal((t, 2)).astype(dtype), rewards=rng.standard_normal(t).astype(dtype),
+        next_states=rng.standard_normal((t, 4)).astype(dtype), dones=np.arange(t) == t - 1,
+        discounted_return=1.25, undiscounted_return=-3.5, success=False,
+    )
+    fields.update(changes)
+    return EpisodeMessage(**fields)
+
+
+def samples() -> list:
+    return [
+        Hello(worker_id="w_1", run_id="run-1", preset="point_mass"),
+        Welcome(run_id="run-1", accepted=True, reason="", last_acked_seq=-1,
+                config={"currot.delta": 4.0, "seed": 3, "method": "cp_drl", "wait": True}),
+        ContextBatch(run_id="run-1", contexts=np.array([[-4.0, 0.5], [4.0, 8.0], [0.1, 2.2]]),
+                     context_ids=np.array([0, 1, 2]), distribution_versions=np.array([0, 0, 1])),
+        episode(),
+        episode(t=T_MAX, dtype=np.float32),
+        Ack(run_id="run-1", worker_id="w_1", seqs=np.array([0, 1, 5])),
+        EvaluationMessage(run_id="run-1", worker_id="w_1", epoch=5, env_steps=20480,
+                          discounted_returns=np.array([1.0, 2.5]), undiscounted_returns=np.array([3.0, -1.0]),
+                          successes=np.array([True, False])),
+        Status(run_id="run-1", epoch=1, env_steps=4096, episodes_applied=80, updates=2, w2_to_target=3.2,
+               threshold_reached=False, particles=POINT_MASS.sample_initial(100, np.random.default_rng(1)),
+               last_eval_return=math.nan),
+    ]
+
+
+def assert_same(a, b) -> None:
+    assert type(a) is type(b)
+    for name, value in vars(a).items():
+        other = getattr(b, name)
+        if isinstance(value, np.ndarray):
+            assert other.dtype == value.dtype and other.shape == value.shape, name
+            assert other.tobytes() == value.tobytes(), name
+        elif isinstance(value, float) and math.isnan(value):
+            assert math.isnan(other), name
+        else:
+            assert type(other) is type(value) and other == value, name
+
+
+@pytest.mark.parametrize("message", samples(), ids=lambda m: m.kind)
+def test_every_kind_round_trips_exactly(message):
+    got = from_bytes(to_bytes(message), message.kind, LIMITS)
+    assert_same(message, got)
+    assert got.version == PROTOCOL_VERSION
+
+
+def test_every_kind_is_covered():
+    assert {m.kind for m in samples()} == set(KINDS)
+
+
+def test_ack_accepts_a_list_of_ints_and_numpy_scalars_normalise():
+    got = from_bytes(to_bytes(Ack("run", "w", [4, 2])), "ack", LIMITS)
+    assert got.seqs.dtype == np.int64 and got.seqs.tolist() == [4, 2]
+    msg = episode(seq=np.int64(9), discounted_return=np.float32(0.5), success=np.bool_(True), context=[3.0, 0.5])
+    got = from_bytes(to_bytes(msg), "episode", LIMITS)
+    assert (got.seq, got.discounted_return, got.success) == (9, 0.5, True)
+    assert type(got.seq) is int and got.context.dtype == np.float64
+
+
+def test_episode_conversion_keeps_the_trajectory():
+    msg = episode()
+    ep = msg.to_episode()
+    assert isinstance(ep, Episode) and ep.length == 5
+    assert_same(EpisodeMessage.from_episode("pm-seed.0", "w_1", 3, 7, 2, ep), msg)
+
+
+def test_to_bytes_refuses_non_messages():
+    with pytest.raises(TypeError):
+        to_bytes({"kind": "hello"})
+
+
+# --- limits --------------------------------------------------------------------------------------
+
+
+def test_limits_follow_the_preset():
+    assert isinstance(LIMITS, Limits) and LIMITS.preset is POINT_MASS
+    big = 2**63 - 1
+    longest = len(to_bytes(episode(t=T_MAX, run_id="r" * 64, worker_id="w" * 64, seq=big, context_id=big,
+                                   distribution_version=big)))
+    assert longest < LIMITS.for_kind("episode") <= longest * 1.25 + 4096
+    assert all(LIMITS.for_kind(kind) >= SMALL_MESSAGE_BYTES for kind in KINDS if kind != "episode")
+    assert largest_limit() >= LIMITS.largest
+    with pytest.raises(ValueError, match="unknown message kind"):
+        LIMITS.for_kind("nope")
+
+
+def test_oversize_message_is_rejected_before_decoding(monkeypatch):
+    data = to_bytes(episode(t=T_MAX)) + b"\x00" * LIMITS.for_kind("episode")
+    monkeypatch.setattr(codec, "_unpack", lambda *a: pytest.fail("decoded an oversize message"))
+    reject(data, "episode", "episode", "too_large")
+
+
+# --- rejections ----------------------------------------------------------------------------------
+
+
+def wire(message, **changes) -> bytes:
+    """The message's wire map with fields replaced (or removed, for None), re-encoded as is."""
+    obj = decode(to_bytes(message), 1 << 20)
+    for key, value in changes.items():
+        if value is None:
+            obj.pop(key)
+        else:
+            obj[key] = value
+    return encode(obj)
+
+
+def reject(data: bytes, kind: str, field: str, code: str) -> ProtocolError:
+    with pytest.raises(ProtocolError) as info:
+        from_bytes(data, kind, LIMITS)
+    error = info.value
+    assert isinstance(error, ValueError)
+    assert (error.field, error.reason_code) == (field, code), str(error)
+    assert str(error).startswith(field + ": ")
+    return error
+
+
+EP = episode()
+CB = samples()[2]
+WELCOME = samples()[1]
+STATUS = samples()[-1]
+EVAL = samples()[6]
+
+
+@pytest.mark.parametrize("data", [b"\xff\x00garbage", to_bytes(EP)[:-3], to_bytes(EP)[:10], b""])
+def test_garbage_and_truncated_bytes(data):
+    reject(data, "episode", "episode", "undecodable")
+
+
+def test_a_message_must_be_a_map():
+    reject(encode([1, 2]), "episode", "episode", "undecodable")
+
+
+def test_version_mismatch_names_both_versions():
+    error = reject(wire(EP, version=2), "episode", "episode.version", "bad_version")
+    assert "version 2" in str(error) and f"version {PROTOCOL_VERSION}" in str(error)
+    reject(wire(EP, version=None), "episode", "episode.version", "bad_version")
+    reject(wire(EP, version="1"), "episode", "episode.version", "bad_version")
+
+
+def test_unknown_and_unexpected_kinds():
+    reject(wire(EP, kind="telemetry"), "episode", "episode.kind", "unknown_kind")
+    reject(wire(EP, kind=None), "episode", "episode.kind", "unknown_kind")
+    reject(to_bytes(EP), "ack", "ack.kind", "wrong_kind")
+
+
+def test_unknown_and_missing_fields():
+    reject(wire(EP, extra=1), "episode", "episode", "bad_field")
+    reject(wire(EP, rewards=None), "episode", "episode.rewards", "bad_field")
+
+
+@pytest.mark.parametrize("field, value, code", [
+    ("discounted_return", math.nan, "not_finite"),
+    ("undiscounted_return", math.inf, "not_finite"),
+    ("discounted_return", 1, "bad_field"),
+    ("seq", -1, "bad_field"),
+    ("seq", 1.0, "bad_field"),
+    ("seq", True, "bad_field"),
+    ("seq", 2**64 - 1, "bad_field"),
+    ("context_id", -5, "bad_field"),
+    ("distribution_version", "0", "bad_field"),
+    ("success", 1, "bad_field"),
+    ("run_id", "a/b", "bad_name"),
+    ("run_id", "**", "bad_name"),
+    ("run_id", "", "bad_name"),
+    ("run_id", "..", "bad_name"),
+    ("run_id", "r" * 65, "bad_name"),
+    ("worker_id", "w\u00e9", "bad_name"),
+    ("worker_id", b"w1", "bad_name"),
+    ("worker_id", 3, "bad_name"),
+])
+def test_episode_scalar_fields(field, value, code):
+    reject(wire(EP, **{field: value}), "episode", f"episode.{field}", code)
+
+
+def test_nan_in_a_trajectory_is_named():
+    rewards = EP.rewards.copy()
+    rewards[2] = np.nan
+    error = reject(wire(EP, rewards=rewards), "episode", "episode.rewards", "not_finite")
+    assert str(error) == "episode.rewards: contains NaN"
+    states = EP.states.copy()
+    states[0, 1] = -np.inf
+    reject(wire(EP, states=states), "episode", "episode.states", "not_finite")
+
+
+@pytest.mark.parametrize("field, value", [
+    ("states", np.zeros((5, 3))),
+    ("actions", np.zeros((5, 2, 1))),
+    ("rewards", np.zeros(4)),
+    ("next_states", np.zeros((6, 4))),
+    ("dones", np.zeros(4, bool)),
+    ("context", np.zeros(3)),
+    ("context", np.zeros((1, 2))),
+])
+def test_wrong_shapes(field, value):
+    reject(wire(EP, **{field: value}), "episode", f"episode.{field}", "bad_shape")
+
+
+def test_episode_length_bounds():
+    reject(to_bytes(episode(t=0)), "episode", "episode.states", "bad_shape")
+    reject(to_bytes(episode(t=T_MAX + 1)), "episode", "episode.states", "bad_shape")
+    from_bytes(to_bytes(episode(t=1)), "episode", LIMITS)
+
+
+@pytest.mark.parametrize("field, value", [
+    ("dones", np.zeros(5)),
+    ("rewards", np.zeros(5, np.int64)),
+    ("context", np.array([3.0, 0.5], np.float32)),
+    ("states", [[0.0] * 4] * 5),
+])
+def test_wrong_dtypes(field, value):
+    code = "bad_field" if isinstance(value, list) else "bad_dtype"
+    reject(wire(EP, **{field: value}), "episode", f"episode.{field}", code)
+
+
+@pytest.mark.parametrize("context", [[4.5, 1.0], [0.0, 0.49], [-4.0001, 8.0], [0.0, 8.1]])
+def test_contexts_outside_the_space(context):
+    reject(wire(EP, context=np.array(context)), "episode", "episode.context", "out_of_bounds")
+    contexts = np.array([[0.0, 1.0], context, [1.0, 1.0]])
+    error = reject(wire(CB, contexts=contexts), "contexts", "contexts.contexts", "out_of_bounds")
+    assert "context 1" in str(error)
+    reject(wire(STATUS, particles=contexts), "status", "status.particles", "out_of_bounds")
+
+
+def test_context_batch_rules():
+    reject(wire(CB, context_ids=np.array([0, -1, 2])), "contexts", "contexts.context_ids", "bad_field")
+    reject(wire(CB, context_ids=np.array([0.0, 1.0, 2.0])), "contexts", "contexts.context_ids", "bad_dtype")
+    reject(wire(CB, distribution_versions=np.array([0, 0])), "contexts", "contexts.distribution_versions",
+           "bad_shape")
+    reject(wire(CB, contexts=np.zeros((0, 2)), context_ids=np.zeros(0, np.int64),
+                distribution_versions=np.zeros(0, np.int64)), "contexts", "contexts.contexts", "bad_shape")
+    reject(wire(CB, contexts=np.array([[np.nan, 1.0]] * 3)), "contexts", "contexts.contexts", "not_finite")
+
+
+def test_status_allows_nan_only_for_the_last_evaluation():
+    assert math.isnan(from_bytes(to_bytes(STATUS), "status", LIMITS).last_eval_return)
+    reject(wire(STATUS, last_eval_return=math.inf), "status", "status.last_eval_return", "not_finite")
+    reject(wire(STATUS, w2_to_target=math.nan), "status", "status.w2_to_target", "not_finite")
+    empty = from_bytes(wire(STATUS, particles=np.zeros((0, 2))), "status", LIMITS)
+    assert empty.particles.shape == (0, 2)
+
+
+def test_welcome_rules():
+    reject(wire(WELCOME, last_acked_seq=-2), "welcome", "welcome.last_acked_seq", "bad_field")
+    reject(wire(WELCOME, reason="bad\x1b[2J"), "welcome", "welcome.reason", "bad_field")
+    reject(wire(WELCOME, reason="x" * 257), "welcome", "welcome.reason", "bad_field")
+    reject(wire(WELCOME, config={"a": {"nested": 1}}), "welcome", "welcome.config['a']", "bad_field")
+    reject(wire(WELCOME, config={"a": None}), "welcome", "welcome.config['a']", "bad_field")
+    reject(wire(WELCOME, config={"a": math.nan}), "welcome", "welcome.config['a']", "not_finite")
+    reject(wire(WELCOME, config={"a b": 1}), "welcome", "welcome.config[key]", "bad_name")
+    reject(wire(WELCOME, config=[1]), "welcome", "welcome.config", "bad_field")
+
+
+def test_hello_and_ack_rules():
+    hello = samples()[0]
+    reject(wire(hello, preset="point mass"), "hello", "hello.preset", "bad_name")
+    ack = samples()[5]
+    reject(wire(ack, seqs=np.array([1, -2])), "ack", "ack.seqs", "bad_field")
+    reject(wire(ack, seqs=np.zeros(0, np.int64)), "ack", "ack.seqs", "bad_shape")
+    reject(wire(ack, seqs=[1, 2]), "ack", "ack.seqs", "bad_field")
+
+
+def test_evaluation_rules():
+    reject(wire(EVAL, successes=np.array([True])), "evaluation", "evaluation.successes", "bad_shape")
+    reject(wire(EVAL, discounted_returns=np.array([1.0, np.nan])), "evaluation",
+           "evaluation.discounted_returns", "not_finite")
+    reject(wire(EVAL, successes=np.array([1, 0])), "evaluation", "evaluation.successes", "bad_dtype")
+    reject(wire(EVAL, discounted_returns=np.zeros(0), undiscounted_returns=np.zeros(0),
+                successes=np.zeros(0, bool)), "evaluation", "evaluation.discounted_returns", "bad_shape")
+
+
+def test_bytes_keys_do_not_crash_the_unknown_field_check():
+    obj = decode(to_bytes(EP), 1 << 20)
+    data = msgpack.packb({**obj, b"raw": 1, "z": 2}, default=codec._pack_default)
+    reject(data, "episode", "episode", "bad_field")
