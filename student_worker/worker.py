@@ -6,6 +6,7 @@ Zenoh callbacks only enqueue; everything else happens on the training thread.
 """
 from __future__ import annotations
 
+import json
 import logging
 import os
 import queue
@@ -68,6 +69,7 @@ class StudentWorker:
         self.seq = 0
         self.current: tuple[int, int] | None = None  # (context_id, distribution version) of the episode in progress
         self.acked_total = 0
+        self.foreign_contexts = 0
         self.student: Student | None = None
         put = self.inbox.put
         self._handles = [
@@ -152,6 +154,9 @@ class StudentWorker:
         try:
             if kind == "contexts":
                 batch = from_bytes(payload, "contexts", self.limits)
+                if batch.run_id != self.keys.run_id:
+                    self.foreign_contexts += 1
+                    raise ProtocolError("contexts.run_id", f"{batch.run_id!r} is not this worker's run")
                 for context, context_id, version in zip(batch.contexts, batch.context_ids, batch.distribution_versions):
                     if int(context_id) not in self.seen_context_ids:
                         self.seen_context_ids.add(int(context_id))
@@ -183,9 +188,23 @@ class StudentWorker:
         deadline = time.monotonic() + ack_timeout_s
         while self.unacked and time.monotonic() < deadline:
             self.poll(timeout=POLL_S)
+        self.write_summary()
         if self.unacked:
             raise TimeoutError(f"{len(self.unacked)} episodes still unacknowledged after {ack_timeout_s:.0f} s")
         return spec
+
+    def write_summary(self) -> None:
+        """What this worker sent and had acknowledged, for the operator (and the delivery tests)."""
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        summary = {
+            "worker_id": self.worker_id,
+            "episodes_sent": self.seq,
+            "episodes_acked": self.acked_total,
+            "unacked": sorted(self.unacked),
+            "contexts_received": len(self.seen_context_ids),
+            "foreign_contexts": self.foreign_contexts,
+        }
+        (self.out_dir / f"summary-{self.worker_id}.json").write_text(json.dumps(summary, indent=2))
 
     def checkpoint(self) -> None:
         """The SB3 model, saved to a temporary file and renamed, so a crash never leaves half a file."""

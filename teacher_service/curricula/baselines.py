@@ -76,3 +76,37 @@ def make_random(preset: Preset, seed: int) -> FixedDistribution:
 @register("default")
 def make_default(preset: Preset, seed: int) -> FixedDistribution:
     return FixedDistribution(preset, seed, preset.sample_evaluation)
+
+
+class Sequence(FixedDistribution):
+    """Known-answer curriculum for delivery tests: context i encodes i (first dim: i mod 1000 on a grid,
+    second: i // 1000), so a test can tell which context came back, and from which run."""
+
+    GRID = 1000
+
+    def __init__(self, preset: Preset, seed: int) -> None:
+        super().__init__(preset, seed, self._next_in_order)
+        self.drawn = 0
+
+    @classmethod
+    def context_of(cls, index: int, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+        digits = [index % cls.GRID, (index // cls.GRID) % cls.GRID] + [0] * max(0, lb.shape[0] - 2)
+        return lb + np.array(digits[: lb.shape[0]]) / cls.GRID * (ub - lb)
+
+    def _next_in_order(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        space = self.preset.context_space
+        contexts = np.stack([self.context_of(self.drawn + i, space.lb, space.ub) for i in range(n)])
+        self.drawn += n
+        return contexts
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**super().state_dict(), "drawn": self.drawn}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.drawn = int(state["drawn"])
+
+
+@register("sequence")
+def make_sequence(preset: Preset, seed: int) -> Sequence:
+    return Sequence(preset, seed)

@@ -1,0 +1,96 @@
+"""A learner-less scripted student for delivery tests and load generation: it may serve several runs.
+
+For each context it is dealt it answers at once with a synthetic one-step episode on that context, so a
+test can check every context came back exactly once, to its own run.
+"""
+from __future__ import annotations
+
+import queue
+import time
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from protocol.episode import Episode
+from protocol.keys import RunKeys
+from protocol.messages import Ack, EpisodeMessage, Hello, from_bytes, limits_for, to_bytes
+from protocol.presets import get_preset
+
+BLOCK, RELIABLE = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
+
+
+def one_step_episode(context: np.ndarray, state_dim: int, action_dim: int) -> Episode:
+    z = np.zeros((1, state_dim), dtype=np.float32)
+    return Episode(
+        context=context, states=z, actions=np.zeros((1, action_dim), np.float32), rewards=np.ones(1, np.float32),
+        next_states=z, dones=np.ones(1, bool), discounted_return=1.0, undiscounted_return=1.0, success=False,
+    )
+
+
+class ScriptedStudent:
+    def __init__(self, session: zenoh.Session, namespace: str, run_ids: list[str], preset: str, worker_id: str) -> None:
+        self.zenoh = session
+        self.preset = get_preset(preset)
+        self.limits = limits_for(self.preset)
+        self.worker_id = worker_id
+        self.keys = {run_id: RunKeys(namespace, run_id) for run_id in run_ids}
+        self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+        self.received: dict[str, list[tuple[int, np.ndarray]]] = {run_id: [] for run_id in run_ids}
+        self.foreign: list[str] = []
+        self.acked: dict[str, set[int]] = {run_id: set() for run_id in run_ids}
+        self.seq = dict.fromkeys(run_ids, 0)
+        self._handles: list[Any] = []
+        self.publishers = {}
+        for run_id, keys in self.keys.items():
+            for channel, key in (("contexts", keys.contexts(worker_id)), ("ack", keys.acks(worker_id))):
+                self._handles.append(session.declare_subscriber(
+                    key, lambda s, r=run_id, c=channel: self.inbox.put((r, c, s.payload.to_bytes()))
+                ))
+            self._handles.append(session.liveliness().declare_token(keys.alive_worker(worker_id)))
+            self.publishers[run_id] = session.declare_publisher(keys.episodes, congestion_control=BLOCK, reliability=RELIABLE)
+
+    def join(self, timeout_s: float = 30.0) -> None:
+        for run_id, keys in self.keys.items():
+            deadline = time.monotonic() + timeout_s
+            while True:
+                replies = list(self.zenoh.get(keys.hello, payload=to_bytes(Hello(self.worker_id, run_id, self.preset.name)), timeout=2.0))
+                if replies and replies[0].ok is not None:
+                    welcome = from_bytes(replies[0].ok.payload.to_bytes(), "welcome", self.limits)
+                    if not welcome.accepted:
+                        raise RuntimeError(f"{run_id}: {welcome.reason}")
+                    break
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"{run_id}: no welcome")
+                time.sleep(0.2)
+
+    def serve(self, episodes_per_run: int, timeout_s: float = 60.0) -> None:
+        """Answer contexts until each run has had `episodes_per_run` episodes acknowledged."""
+        deadline = time.monotonic() + timeout_s
+        while any(len(a) < episodes_per_run for a in self.acked.values()):
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"acknowledged so far: { {r: len(a) for r, a in self.acked.items()} }")
+            try:
+                run_id, channel, payload = self.inbox.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if channel == "ack":
+                ack: Ack = from_bytes(payload, "ack", self.limits)
+                self.acked[run_id].update(ack.seqs.tolist())
+                continue
+            batch = from_bytes(payload, "contexts", self.limits)
+            if batch.run_id != run_id:
+                self.foreign.append(batch.run_id)
+                continue
+            for context, context_id, version in zip(batch.contexts, batch.context_ids, batch.distribution_versions):
+                if self.seq[run_id] >= episodes_per_run:
+                    break
+                self.received[run_id].append((int(context_id), context.copy()))
+                episode = one_step_episode(context, self.preset.state_dim, self.preset.action_dim)
+                message = EpisodeMessage.from_episode(run_id, self.worker_id, self.seq[run_id], int(context_id), int(version), episode)
+                self.publishers[run_id].put(to_bytes(message))
+                self.seq[run_id] += 1
+
+    def close(self) -> None:
+        for handle in self._handles:
+            handle.undeclare()

@@ -1,0 +1,99 @@
+"""Real processes on 127.0.0.1 for the service tests: a teacher from a job, workers, a client session."""
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+from cpdrl.config import JobConfig
+from protocol.zenoh_config import build_config, open_session
+
+# A tiny budget: 3 epochs of 1024 steps, updates every 10 episodes, small evaluations.
+TINY = dict(
+    epochs=3, ppo={"n_steps": 1024, "batch_size": 128, "n_epochs": 2},
+    evaluation={"eval_every": 1, "eval_episodes": 5},
+)
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def tiny_job(tmp_path: Path, **changes: Any) -> JobConfig:
+    settings = {**TINY, "out": str(tmp_path / "runs"), "namespace": f"t{os.getpid()}", **changes}
+    return JobConfig.from_dict(settings)
+
+
+def cpdrl_command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "cpdrl", *args]
+
+
+@contextlib.contextmanager
+def teacher_process(job: JobConfig, endpoint: str, tmp_path: Path, lease_ms: int = 2000) -> Iterator[subprocess.Popen]:
+    job_file = tmp_path / "job.json"
+    job_file.write_text(json.dumps(job.to_dict()))
+    log = open(tmp_path / "teacher.log", "w")
+    process = subprocess.Popen(
+        cpdrl_command("-v", "teacher", "--job-json", str(job_file), "--listen", endpoint, "--lease-ms", str(lease_ms)),
+        stdout=log, stderr=subprocess.STDOUT,
+    )
+    try:
+        yield process
+    finally:
+        stop(process)
+        log.close()
+
+
+def worker_process(job: JobConfig, run_id: str, endpoint: str, tmp_path: Path, lease_ms: int = 2000) -> subprocess.Popen:
+    log = open(tmp_path / f"worker-{run_id}.log", "a")
+    return subprocess.Popen(
+        cpdrl_command("-v", "worker", "--run", run_id, "--preset", job.preset, "--namespace", job.namespace,
+                      "--connect", endpoint, "--out", job.out, "--lease-ms", str(lease_ms)),
+        stdout=log, stderr=subprocess.STDOUT,
+    )
+
+
+def stop(process: subprocess.Popen, timeout: float = 30.0) -> None:
+    if process.poll() is None:
+        process.terminate()
+        try:
+            process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+@contextlib.contextmanager
+def client_session(endpoint: str) -> Iterator[Any]:
+    session = open_session(build_config("worker", connect=[endpoint]))
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def wait_until(predicate: Callable[[], bool], timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out waiting for {what}")
+        time.sleep(0.1)
+
+
+def read_log_records(run_dir: Path) -> list[Any]:
+    """The teacher's durable episode log, decoded."""
+    from protocol.messages import from_bytes, limits_for
+    from protocol.presets import get_preset
+    from teacher_service.run_store import EpisodeLog
+
+    config = json.loads((run_dir / "config.json").read_text())["config"]
+    limits = limits_for(get_preset(config["preset"]))
+    return [from_bytes(r, "episode", limits) for r in EpisodeLog.read(run_dir / "episodes.log")]
