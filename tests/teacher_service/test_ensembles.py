@@ -12,7 +12,7 @@ from torch.testing import assert_close
 
 from protocol.episode import Episode
 from protocol.presets import CPDRLSettings
-from teacher_service.ensembles import COMPONENTS, BatchedLinear, CausalEnsembles, component_data
+from teacher_service.ensembles import COMPONENTS, BatchedLinear, BetaVAEEnsemble, CausalEnsembles, component_data
 
 STATE_DIM, ACTION_DIM = 4, 2
 WEIGHTS = {"state": 0.0, "action": 0.0, "transition": 10.0, "reward": 0.0}
@@ -172,6 +172,16 @@ def test_batched_matches_separate_members(vae_loss: str, vae_prediction: str) ->
         assert torch.equal(ensembles.generator.get_state(), noise_generator.get_state())
 
 
+@pytest.mark.parametrize("vae_loss", ["paper", "reference"])
+def test_vae_loss_value_is_the_sum_of_member_losses(vae_loss: str) -> None:
+    generator = torch.Generator().manual_seed(8)
+    vae = BetaVAEEnsemble(3, STATE_DIM, 5, generator, loss=vae_loss, beta=4.0)
+    x, noise = 3 * torch.randn(7, STATE_DIM, generator=generator), torch.randn(3, 7, 5, generator=generator)
+    recon, mu, logvar, sigma = vae(x, noise)
+    members = [reference_vae_loss(recon[m], x, mu[m], logvar[m], vae_loss, 4.0) for m in range(3)]
+    assert_close(vae.loss(recon, x, mu, logvar, sigma), torch.stack(members).sum())
+
+
 def test_batched_linear_init_and_broadcast() -> None:
     layer = BatchedLinear(10, 64, 32, torch.Generator().manual_seed(3))
     bound = 1 / math.sqrt(64)
@@ -206,7 +216,7 @@ def test_state_dict_round_trip_continues_bitwise() -> None:
 
     resumed = make_ensembles(99)
     buffer.seek(0)
-    resumed.load_state_dict(torch.load(buffer, weights_only=False))
+    resumed.load_state_dict(torch.load(buffer))
     for episode in episodes[3:]:
         assert original.observe(episode) == resumed.observe(episode)
         for name, tensor in parameters(original).items():
@@ -217,7 +227,7 @@ def test_state_dict_round_trip_continues_bitwise() -> None:
     again.load_state_dict(original.state_dict())
     snapshot = make_ensembles(6)
     buffer.seek(0)
-    snapshot.load_state_dict(torch.load(buffer, weights_only=False))
+    snapshot.load_state_dict(torch.load(buffer))
     for name, tensor in parameters(snapshot).items():
         assert torch.equal(tensor, snapshot_weights[name]), name
 

@@ -1,0 +1,28 @@
+"""Through the network, the same learning as in-process: bit for bit, update after update."""
+import csv
+
+import pytest
+
+from cpdrl.inprocess import run_in_process
+from tests.service_helpers import free_endpoint, teacher_process, tiny_job, worker_process
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.mark.parametrize("window", [1, 2])
+def test_service_equals_inprocess_after_every_update(tmp_path, window):
+    job = tiny_job(tmp_path, methods=["cp_drl"], window=window, curriculum={"cp_drl": {"n_update": 5}})
+    spec = job.runs()[0]
+    endpoint = free_endpoint()
+    with teacher_process(job, endpoint, tmp_path):
+        worker = worker_process(job, spec.run_id, endpoint, tmp_path)
+        assert worker.wait(timeout=240) == 0, (tmp_path / f"worker-{spec.run_id}.log").read_text()[-3000:]
+    with open(tmp_path / "runs" / spec.run_id / "metrics.csv", newline="") as f:
+        service = [row["state_hash"] for row in csv.DictReader(f)]
+
+    record, _, _ = run_in_process(
+        spec.resolved_preset(), spec.method, spec.seed, spec.epochs, window=window, curriculum_options=spec.curriculum
+    )
+    in_process = [row["state_hash"] for row in record.updates]
+    assert len(in_process) >= 5
+    assert service == in_process
