@@ -1,8 +1,8 @@
 """CP-DRL's four model ensembles (ALGORITHM.md 2.2-2.6), each one batched module holding all K members.
 
 Every layer stores the K members' weights stacked, so one `baddbmm` runs the whole ensemble and one
-Adam over the stacked tensors updates every member exactly as K separate optimisers would: the loss is
-the sum of the members' own losses, so no member's gradient depends on another's.
+Adam over the stacked tensors gives every member the update K separate optimisers would (Adam is
+elementwise): the loss is the sum of the members' own losses, so no member's gradient depends on another's.
 """
 from __future__ import annotations
 
@@ -65,7 +65,10 @@ class MLPEnsemble(nn.Module):
         return self.output(self.hidden(inputs).relu_())
 
     def predict_and_loss(self, inputs: Tensor, targets: Tensor, generator: torch.Generator) -> tuple[Tensor, Tensor]:
-        """Predictions [K, B, out] for the disagreement and the summed loss, from one forward pass."""
+        """Predictions [K, B, out] for the disagreement and the summed loss, from one forward pass.
+
+        `generator` is unused: it keeps the VAEs' signature, so `observe` treats all four alike.
+        """
         predictions = self(inputs)
         return predictions.detach(), _member_mse_sum(predictions, targets)
 
@@ -110,7 +113,7 @@ class BetaVAEEnsemble(nn.Module):
         rows = recon.shape[1]
         if self.loss_kind == "paper":
             return (squared + self.beta * kl) / rows
-        return squared / recon.numel() + kl
+        return squared / recon[0].numel() + kl
 
     def predict_and_loss(self, inputs: Tensor, targets: Tensor, generator: torch.Generator) -> tuple[Tensor, Tensor]:
         """One sampled forward pass gives the training loss and, by default, the prediction too."""

@@ -114,11 +114,12 @@ class ReferenceEnsembles:
     def observe(self, episode: Episode, noise_generator: torch.Generator) -> dict[str, float]:
         data = component_data(episode, self.settings.alignment)
         latent = {"state": self.settings.state_latent, "action": self.settings.action_latent}
+        k = self.settings.ensemble_size
         scores = {}
         for name in COMPONENTS:
             inputs, targets = data[name]
             if name in latent:  # the batched module draws [K, T, latent] at once, member-major
-                noise = torch.randn(self.settings.ensemble_size, inputs.shape[0], latent[name], generator=noise_generator)
+                noise = torch.randn(k, inputs.shape[0], latent[name], generator=noise_generator)
             predictions = []
             for m, (model, optimiser) in enumerate(zip(self.members[name], self.optimisers[name])):
                 if name in latent:
@@ -275,9 +276,8 @@ def test_component_data_reference_alignment() -> None:
 
 def test_component_data_short_episodes() -> None:
     one_step = hand_built_episode(length=1)
-    assert {name: inputs.shape[0] for name, (inputs, _) in component_data(one_step, "paper").items()} == dict.fromkeys(
-        COMPONENTS, 1
-    )
+    rows = {name: inputs.shape[0] for name, (inputs, _) in component_data(one_step, "paper").items()}
+    assert rows == dict.fromkeys(COMPONENTS, 1)
     with pytest.raises(ValueError):
         component_data(one_step, "reference")
     with pytest.raises(ValueError):
