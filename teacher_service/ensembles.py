@@ -205,6 +205,15 @@ class CausalEnsembles:
         self.optimiser.step()
         return scores
 
+    def score(self, episode: Episode) -> dict[str, float]:
+        """The four D_i of an episode without learning from it (analysis, as the paper's CausalWorld check)."""
+        data = component_data(episode, self.settings.alignment)
+        with torch.no_grad():
+            return {
+                name: disagreement(self.models[name].predict_and_loss(*data[name], self.generator)[0])
+                for name in COMPONENTS
+            }
+
     def state_dict(self) -> dict[str, Any]:
         """A snapshot (copied, so later training does not change it) of weights, Adam states and RNG."""
         return copy.deepcopy({

@@ -36,12 +36,14 @@ class CPDRL(Currot):
         self.cp_drl = cp_drl
         generator = torch.Generator().manual_seed(self.torch_seed)
         self.ensembles = CausalEnsembles(preset.state_dim, preset.action_dim, cp_drl, generator)
+        # The reference never reports one-step episodes; its off-by-one alignment could not score them.
+        self.min_length = 1 if cp_drl.report_one_step_episodes and cp_drl.alignment == "paper" else 2
         self.batch_bonus: list[float] = []
         self.batch_disagreements: list[dict[str, float]] = []
 
     def update(self, episode: Episode) -> None:
-        if episode.length == 1 and not self.cp_drl.report_one_step_episodes:
-            return  # the reference never reports Point Mass episodes of length 1
+        if episode.length < self.min_length:
+            return
         super().update(episode)
 
     def performance(self, episode: Episode) -> float:

@@ -1,0 +1,78 @@
+"""CP-DRL's curriculum: CURROT fed with R + CM, its switches, and its whole state round trip."""
+import copy
+
+import numpy as np
+import pytest
+
+from protocol.episode import Episode
+from protocol.presets import POINT_MASS
+from teacher_service.curricula import make_curriculum
+from teacher_service.curricula.cp_drl import causal_misalignment
+from teacher_service.state_hash import state_digest
+
+
+def random_episode(rng: np.random.Generator, context: np.ndarray, t: int = 20) -> Episode:
+    states = rng.standard_normal((t + 1, 4)).astype(np.float32)
+    rewards = rng.uniform(0, 1, t).astype(np.float32)
+    return Episode(
+        context=context, states=states[:-1], actions=rng.uniform(-10, 10, (t, 2)).astype(np.float32),
+        rewards=rewards, next_states=states[1:], dones=np.zeros(t, bool),
+        discounted_return=float(rewards.sum() * 0.5), undiscounted_return=float(rewards.sum()), success=False,
+    )
+
+
+def test_the_return_currot_sees_is_r_plus_weighted_disagreement():
+    curriculum = make_curriculum("cp_drl", POINT_MASS, seed=0)
+    shadow = copy.deepcopy(curriculum.ensembles)
+    episode = random_episode(np.random.default_rng(0), curriculum.sample())
+    curriculum.update(episode)
+    disagreements = shadow.observe(episode)
+    expected = episode.discounted_return + 10.0 * disagreements["transition"]
+    assert curriculum.pending_returns == [pytest.approx(expected, rel=1e-12)]
+    assert disagreements["transition"] > 0
+
+
+def test_combination_switch():
+    d = {"state": 0.5, "action": 2.0, "transition": 0.25, "reward": 1.0}
+    settings = POINT_MASS.cp_drl
+    assert causal_misalignment(d, settings) == pytest.approx(10 * 0.25)
+    from dataclasses import replace
+
+    divisive = replace(settings, combination="divisive")
+    assert causal_misalignment(d, divisive) == pytest.approx(10 / 0.25)
+    with pytest.raises(ValueError, match="combination"):
+        causal_misalignment(d, replace(settings, combination="additive"))
+
+
+def test_weight_switches_and_unknown_components():
+    curriculum = make_curriculum("cp_drl", POINT_MASS, seed=0, weight_state=100.0, alignment="reference", n_update=20)
+    assert curriculum.cp_drl.weights == {"state": 100.0, "action": 0.0, "transition": 10.0, "reward": 0.0}
+    assert curriculum.cp_drl.alignment == "reference" and curriculum.settings.n_update == 20
+    with pytest.raises(ValueError, match="weight_gravity"):
+        make_curriculum("cp_drl", POINT_MASS, seed=0, weight_gravity=1.0)
+
+
+def test_one_step_episodes_are_reported_by_default_and_dropped_by_the_reference_switch():
+    rng = np.random.default_rng(1)
+    paper = make_curriculum("cp_drl", POINT_MASS, seed=0)
+    reference = make_curriculum("cp_drl", POINT_MASS, seed=0, report_one_step_episodes=False)
+    for curriculum in (paper, reference):
+        curriculum.update(random_episode(rng, curriculum.sample(), t=1))
+    assert len(paper.pending_returns) == 1 and len(reference.pending_returns) == 0
+
+
+def test_state_round_trip_continues_bit_for_bit_through_updates():
+    rng = np.random.default_rng(2)
+    original = make_curriculum("cp_drl", POINT_MASS, seed=3, n_update=10)
+    for _ in range(25):
+        original.update(random_episode(rng, original.sample()))
+    restored = make_curriculum("cp_drl", POINT_MASS, seed=77, n_update=10)
+    restored.load_state_dict(copy.deepcopy(original.state_dict()))
+    assert state_digest(restored.state_dict()) == state_digest(original.state_dict())
+    for _ in range(30):  # crosses three distribution updates
+        episode = random_episode(rng, original.sample())
+        np.testing.assert_array_equal(episode.context, restored.sample())
+        original.update(episode)
+        restored.update(episode)
+    assert original.version == restored.version == 5
+    assert state_digest(restored.state_dict()) == state_digest(original.state_dict())
