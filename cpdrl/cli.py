@@ -1,4 +1,4 @@
-"""The command line: `cpdrl run | teacher | worker | plot`."""
+"""The command line: `cpdrl run | teacher | worker | router | plot`."""
 from __future__ import annotations
 
 import argparse
@@ -51,7 +51,14 @@ def cmd_teacher(args: argparse.Namespace) -> int:
         job = JobConfig.from_dict(json.loads(Path(args.job_json).read_text()))
     else:
         job = load_job(args.config, _job_overrides(args))
-    serve_teacher(job, job.runs(), args.listen or [], lease_ms=args.lease_ms)
+    serve_teacher(job, job.runs(), args.listen or [], args.connect, args.zenoh_config, lease_ms=args.lease_ms)
+    return 0
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from cpdrl.processes import serve_router
+
+    serve_router(args.listen or [], args.zenoh_config)
     return 0
 
 
@@ -100,8 +107,15 @@ def parser() -> argparse.ArgumentParser:
     teacher = sub.add_parser("teacher", help="the teacher half, for multi-host runs")
     job_options(teacher)
     teacher.add_argument("--listen", action="append", help=f"endpoint to listen on (default {DEFAULT_ENDPOINT})")
+    teacher.add_argument("--connect", action="append", help="a router to connect to (with a client config)")
+    teacher.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/zenoh/); multicast stays off")
     teacher.add_argument("--job-json", help=argparse.SUPPRESS)
     teacher.set_defaults(func=cmd_teacher)
+
+    router = sub.add_parser("router", help="a Zenoh router that teacher and workers connect to")
+    router.add_argument("--listen", action="append", help=f"endpoint (default {DEFAULT_ENDPOINT})")
+    router.add_argument("--zenoh-config", help="e.g. deploy/zenoh/router.json5")
+    router.set_defaults(func=cmd_router)
 
     worker = sub.add_parser("worker", help="one student worker, serving one run")
     worker.add_argument("--run", required=True, help="run id, e.g. point_mass-cp_drl-s1")

@@ -14,19 +14,27 @@ from protocol.runspec import RunSpec
 from protocol.zenoh_config import build_config, open_session
 
 
-def serve_teacher(job: JobConfig, specs: list[RunSpec], listen: list[str], lease_ms: int | None = None) -> None:
+def _stop_on_signals() -> threading.Event:
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
+
+
+def serve_teacher(
+    job: JobConfig, specs: list[RunSpec], listen: list[str], connect: list[str] | None = None,
+    config_file: str | None = None, lease_ms: int | None = None,
+) -> None:
     """Run until SIGINT/SIGTERM; every run's state is checkpointed on the way out."""
     from teacher_service.service import TeacherService
 
     torch.set_num_threads(1)
     config = build_config(
-        "teacher", listen=listen or job.network.listen, connect=job.network.connect,
-        config_file=job.network.config_file or None, lease_ms=lease_ms,
+        "teacher", listen=listen or job.network.listen, connect=connect or job.network.connect,
+        config_file=config_file or job.network.config_file or None, lease_ms=lease_ms,
     )
     session = open_session(config)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = _stop_on_signals()
     out = Path(job.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "job.json").write_text(json.dumps(job.to_dict(), indent=2, sort_keys=True))
@@ -51,4 +59,14 @@ def serve_worker(
         worker.run()
     finally:
         worker.close()
+        session.close()
+
+
+def serve_router(listen: list[str], config_file: str | None = None) -> None:
+    """A Zenoh router in a Python session (no zenohd package exists here: STACK.md), until a signal."""
+    session = open_session(build_config("router", listen=listen, config_file=config_file))
+    stop = _stop_on_signals()
+    try:
+        stop.wait()
+    finally:
         session.close()

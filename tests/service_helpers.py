@@ -37,12 +37,16 @@ def cpdrl_command(*args: str) -> list[str]:
 
 
 @contextlib.contextmanager
-def teacher_process(job: JobConfig, endpoint: str, tmp_path: Path, lease_ms: int = 2000) -> Iterator[subprocess.Popen]:
+def teacher_process(
+    job: JobConfig, endpoint: str | None, tmp_path: Path, lease_ms: int = 2000
+) -> Iterator[subprocess.Popen]:
+    """A teacher listening on `endpoint` (None: the job's network settings, e.g. a router client)."""
     job_file = tmp_path / "job.json"
     job_file.write_text(json.dumps(job.to_dict()))
     log = open(tmp_path / "teacher.log", "w")
+    listen = ["--listen", endpoint] if endpoint else []
     process = subprocess.Popen(
-        cpdrl_command("-v", "teacher", "--job-json", str(job_file), "--listen", endpoint, "--lease-ms", str(lease_ms)),
+        cpdrl_command("-v", "teacher", "--job-json", str(job_file), *listen, "--lease-ms", str(lease_ms)),
         stdout=log, stderr=subprocess.STDOUT,
     )
     try:

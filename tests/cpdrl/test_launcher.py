@@ -1,0 +1,82 @@
+"""`cpdrl run` as a user runs it: separate processes, a worker that dies is replaced, Ctrl-C stops all."""
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from tests.service_helpers import cpdrl_command, read_log_records, wait_until
+
+pytestmark = pytest.mark.slow
+
+
+def write_job(tmp_path, epochs: int) -> str:
+    namespace = f"launch{os.getpid()}{int(time.time() * 1000) % 100000}"
+    path = tmp_path / "job.toml"
+    path.write_text(f"""
+preset = "point_mass"
+methods = ["currot"]
+seeds = [1]
+epochs = {epochs}
+workers = 1
+namespace = "{namespace}"
+out = "{tmp_path / 'runs'}"
+[curriculum.currot]
+n_update = 10
+[ppo]
+n_steps = 1024
+n_epochs = 2
+[evaluation]
+eval_every = 1
+eval_episodes = 5
+""")
+    return str(path)
+
+
+def worker_pids(run_id: str) -> list[int]:
+    found = subprocess.run(["pgrep", "-f", f"cpdrl worker --run {run_id}"], capture_output=True, text=True)
+    return [int(pid) for pid in found.stdout.split()]
+
+
+def test_run_replaces_a_killed_worker_and_finishes(tmp_path):
+    job = write_job(tmp_path, epochs=4)
+    log = open(tmp_path / "launcher.log", "w")
+    launcher = subprocess.Popen(cpdrl_command("run", job, "--lease-ms", "2000"), stdout=log, stderr=subprocess.STDOUT)
+    run_id = "point_mass-currot-s1"
+    trace = tmp_path / "runs" / run_id / "trace.csv"
+    try:
+        wait_until(lambda: trace.exists() and len(trace.read_text().splitlines()) > 15, 120, "episodes")
+        (pid,) = worker_pids(run_id)
+        os.kill(pid, signal.SIGKILL)
+        assert launcher.wait(timeout=300) == 0
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+        log.close()
+    output = (tmp_path / "launcher.log").read_text()
+    assert "starting a new one" in output and f"{run_id} finished" in output
+    records = read_log_records(tmp_path / "runs" / run_id)
+    assert len({(r.worker_id, r.seq) for r in records}) == len(records)
+    assert len({r.context_id for r in records}) == len(records)
+    assert (tmp_path / "runs" / "evaluation.png").exists() and (tmp_path / "runs" / "curriculum.png").exists()
+
+
+def test_ctrl_c_stops_every_process_and_keeps_the_checkpoint(tmp_path):
+    job = write_job(tmp_path, epochs=50)
+    launcher = subprocess.Popen(
+        cpdrl_command("run", job), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True
+    )
+    run_id = "point_mass-currot-s1"
+    trace = tmp_path / "runs" / run_id / "trace.csv"
+    try:
+        wait_until(lambda: trace.exists() and len(trace.read_text().splitlines()) > 5, 120, "episodes")
+        os.killpg(launcher.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole process group
+        assert launcher.wait(timeout=60) == 130
+    finally:
+        if launcher.poll() is None:
+            os.killpg(launcher.pid, signal.SIGKILL)
+    assert worker_pids(run_id) == []
+    teachers = subprocess.run(["pgrep", "-f", f"teacher --job-json {tmp_path}"], capture_output=True, text=True)
+    assert teachers.stdout.strip() == ""
+    assert (tmp_path / "runs" / run_id / "checkpoints" / "teacher.pt").exists()
