@@ -86,6 +86,8 @@ class JobConfig:
         if unknown:
             raise ValueError(f"unknown job setting(s) {sorted(unknown)}; known: {sorted(known)}")
         data = dict(data)
+        if "curriculum" in data:  # an empty [curriculum.<method>] table sets nothing
+            data["curriculum"] = {method: switches for method, switches in data["curriculum"].items() if switches}
         if "network" in data:
             net_known = {f.name for f in fields(NetworkConfig)}
             bad = set(data["network"]) - net_known

@@ -122,9 +122,10 @@ class Launcher:
             if status is None:
                 print(f"  {run_id:32s} waiting")
                 continue
+            w2 = f"{status.w2_to_target:5.2f}" if status.w2_to_target > 0 else "    -"  # none before the first window
             print(
                 f"  {run_id:32s} epoch {status.epoch:4d}/{spec.epochs}  episodes {status.episodes_applied:6d}  "
-                f"updates {status.updates:4d}  eval return {status.last_eval_return:6.2f}  W2 {status.w2_to_target:5.2f}"
+                f"updates {status.updates:4d}  eval return {status.last_eval_return:6.2f}  W2 {w2}"
             )
         sys.stdout.flush()
 
