@@ -44,6 +44,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Like run, but each finished run's record goes to the results folder and recorded runs are skipped."""
+    from cpdrl.launcher import Launcher
+
+    job = load_job(args.config, _job_overrides(args))
+    results = Path(args.results or f"results/{job.preset}")
+    return Launcher(job, lease_ms=args.lease_ms, results=results).run()
+
+
 def cmd_teacher(args: argparse.Namespace) -> int:
     from cpdrl.processes import serve_teacher
 
@@ -51,7 +60,11 @@ def cmd_teacher(args: argparse.Namespace) -> int:
         job = JobConfig.from_dict(json.loads(Path(args.job_json).read_text()))
     else:
         job = load_job(args.config, _job_overrides(args))
-    serve_teacher(job, job.runs(), args.listen or [], args.connect, args.zenoh_config, lease_ms=args.lease_ms)
+    specs = [spec for spec in job.runs() if not args.only or spec.run_id in args.only]
+    unknown = set(args.only or []) - {spec.run_id for spec in job.runs()}
+    if unknown:
+        raise SystemExit(f"--only: no such run in the job: {sorted(unknown)}")
+    serve_teacher(job, specs, args.listen or [], args.connect, args.zenoh_config, lease_ms=args.lease_ms)
     return 0
 
 
@@ -104,11 +117,17 @@ def parser() -> argparse.ArgumentParser:
     job_options(run)
     run.set_defaults(func=cmd_run)
 
+    sweep = sub.add_parser("sweep", help="many runs, each recorded in a results folder as it finishes")
+    job_options(sweep)
+    sweep.add_argument("--results", help="where run records go (default results/<preset>)")
+    sweep.set_defaults(func=cmd_sweep)
+
     teacher = sub.add_parser("teacher", help="the teacher half, for multi-host runs")
     job_options(teacher)
     teacher.add_argument("--listen", action="append", help=f"endpoint to listen on (default {DEFAULT_ENDPOINT})")
     teacher.add_argument("--connect", action="append", help="a router to connect to (with a client config)")
     teacher.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/zenoh/); multicast stays off")
+    teacher.add_argument("--only", action="append", help="host only this run of the job (repeatable)")
     teacher.add_argument("--job-json", help=argparse.SUPPRESS)
     teacher.set_defaults(func=cmd_teacher)
 

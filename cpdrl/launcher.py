@@ -17,6 +17,7 @@ from collections import Counter, deque
 from pathlib import Path
 
 from cpdrl.config import JobConfig
+from cpdrl.records import export_record, has_record
 from protocol.keys import NamespaceKeys
 from protocol.messages import Status, from_bytes, limits_for
 from protocol.presets import get_preset
@@ -38,9 +39,15 @@ def _cpdrl(*args: str) -> list[str]:
 
 
 class Launcher:
-    def __init__(self, job: JobConfig, lease_ms: int | None = None) -> None:
+    def __init__(self, job: JobConfig, lease_ms: int | None = None, results: Path | None = None) -> None:
+        """With `results`, each finished run's record goes there, and runs already recorded are skipped."""
         self.job = job
-        self.specs = {spec.run_id: spec for spec in job.runs()}
+        self.results = results
+        self.specs = {
+            spec.run_id: spec for spec in job.runs() if results is None or not has_record(results, spec.run_id)
+        }
+        self.skipped = [spec.run_id for spec in job.runs() if spec.run_id not in self.specs]
+        self.started: dict[str, float] = {}
         self.endpoint = job.network.listen[0] if job.network.listen else free_loopback_endpoint()
         self.out = Path(job.out)
         self.lease_ms = lease_ms
@@ -54,6 +61,7 @@ class Launcher:
         job_file = self.out / "job.json"
         job_file.write_text(json.dumps(self.job.to_dict(), indent=2, sort_keys=True))
         command = ["teacher", "--job-json", str(job_file), "--listen", self.endpoint]
+        command += [arg for run_id in self.specs for arg in ("--only", run_id)]
         return _cpdrl(*command, *(["--lease-ms", str(self.lease_ms)] if self.lease_ms else []))
 
     def worker_command(self, spec: RunSpec) -> list[str]:
@@ -64,6 +72,10 @@ class Launcher:
         return _cpdrl(*command, *(["--lease-ms", str(self.lease_ms)] if self.lease_ms else []))
 
     def run(self) -> int:
+        if self.skipped:
+            print(f"cpdrl: {len(self.skipped)} runs already recorded in {self.results}, skipped: {', '.join(self.skipped)}")
+        if not self.specs:
+            return 0
         pending = deque(self.specs)
         done: list[str] = []
         self.teacher = subprocess.Popen(self.teacher_command())
@@ -81,6 +93,7 @@ class Launcher:
                     raise RuntimeError(f"the teacher exited with code {self.teacher.returncode}")
                 while pending and len(self.workers) < self.job.workers:
                     run_id = pending.popleft()
+                    self.started[run_id] = time.monotonic()
                     self.workers[run_id] = subprocess.Popen(self.worker_command(self.specs[run_id]))
                 for run_id, process in list(self.workers.items()):
                     code = process.poll()
@@ -89,7 +102,10 @@ class Launcher:
                     del self.workers[run_id]
                     if code == 0:
                         done.append(run_id)
-                        print(f"cpdrl: {run_id} finished")
+                        wall = time.monotonic() - self.started[run_id]
+                        print(f"cpdrl: {run_id} finished in {wall / 60:.1f} min")
+                        if self.results is not None:
+                            print(f"cpdrl: record written to {export_record(self.out / run_id, self.results, wall)}")
                     elif self.restarts[run_id] < MAX_RESTARTS:
                         self.restarts[run_id] += 1
                         print(f"cpdrl: worker of {run_id} exited with {code}; starting a new one")

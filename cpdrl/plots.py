@@ -34,7 +34,7 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 
 
 def run_dirs(out: Path) -> list[Path]:
-    return sorted(p.parent for p in out.glob("*/config.json"))
+    return sorted(p.parent for p in out.glob("*/config.json") if not p.parent.name.endswith(".previous"))
 
 
 def _method(run_dir: Path) -> str:
@@ -75,30 +75,25 @@ def plot_evaluation(runs: list[Path], path: Path) -> Path:
     return path
 
 
-def plot_curriculum(runs: list[Path], path: Path) -> Path:
+def plot_curriculum(runs: list[Path], path: Path, max_runs: int = 6) -> Path:
+    """One row per run (at most `max_runs`), one column per context dimension: every dealt context."""
     traces = [(run, read_csv(run / "trace.csv")) for run in runs]
-    traces = [(run, t) for run, t in traces if t]
-    names = [n for n in (traces[0][1] if traces else {}) if n not in
-             {"episode", "context_id", "distribution_version", "return", "length", "success"}]
-    fig, axes = plt.subplots(1, max(len(names), 1), figsize=(5 * max(len(names), 1), 3.6), squeeze=False)
-    for ax, name in zip(axes[0], names):
-        for run, trace in traces:
-            x, y = trace["episode"], trace[name]
-            ax.scatter(x, y, s=1, alpha=0.15)
-            window = max(1, len(y) // 100)
-            ax.plot(x[window - 1:], _rolling_median(y, window), label=run.name)
+    traces = [(run, t) for run, t in traces if t][:max_runs]
+    skip = {"episode", "context_id", "distribution_version", "return", "length", "success"}
+    names = [n for n in (traces[0][1] if traces else {}) if n not in skip]
+    rows, cols = max(len(traces), 1), max(len(names), 1)
+    fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 2.4 * rows), squeeze=False, sharex="row")
+    for row, (run, trace) in enumerate(traces):
+        for col, name in enumerate(names):
+            ax = axes[row][col]
+            ax.scatter(trace["episode"], trace[name], s=2, alpha=0.3, c=f"C{row}")
+            ax.set_ylabel(name)
+            ax.set_title(run.name, fontsize=8)
+            ax.grid(alpha=0.3)
+    for ax in axes[-1]:
         ax.set_xlabel("episode")
-        ax.set_ylabel(f"sampled {name}")
-        ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=7)
-    fig.suptitle("curriculum: the contexts the teacher dealt (dots) and their running median")
+    fig.suptitle("curriculum: the context of every episode the teacher applied")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-def _rolling_median(values: np.ndarray, window: int) -> np.ndarray:
-    if window == 1:
-        return values
-    return np.median(np.lib.stride_tricks.sliding_window_view(values, window), axis=1)

@@ -9,7 +9,9 @@ import csv
 import hashlib
 import io
 import json
+import logging
 import os
+import shutil
 import struct
 from pathlib import Path
 from typing import Any, Iterator
@@ -17,6 +19,7 @@ from typing import Any, Iterator
 import torch
 
 _RECORD_HEADER = struct.Struct("<I")
+log = logging.getLogger("cpdrl.teacher")
 
 
 def config_hash(config: dict[str, Any]) -> str:
@@ -101,6 +104,12 @@ class RunStore:
 
     def __init__(self, root: Path, run_id: str, config: dict[str, Any]) -> None:
         self.dir = Path(root) / run_id
+        if self.dir.exists():
+            # A fresh start never appends to an older run's logs; the older run is kept one generation.
+            previous = self.dir.with_name(run_id + ".previous")
+            shutil.rmtree(previous, ignore_errors=True)
+            os.replace(self.dir, previous)
+            log.warning("run %s: an earlier run directory was moved to %s", run_id, previous)
         (self.dir / "checkpoints").mkdir(parents=True, exist_ok=True)
         self.config_hash = config_hash(config)
         atomic_write(

@@ -168,16 +168,12 @@ class TeacherService:
             log.warning("run %s: refused worker %s: %s", hello.run_id, hello.worker_id, welcome.reason)
 
     def _commit(self, run: HostedRun, outcome: Outcome) -> None:
+        """Durable first (log fsynced, trace and metrics written, checkpoint after an update), then answer:
+        a worker that holds its last ack knows the run directory is complete."""
         for record in outcome.log_records:
             run.store.episodes.append(record)
         if outcome.log_records:
             run.store.episodes.sync()
-        for worker, seqs in outcome.acks.items():
-            ack = to_bytes(_ack(run, worker, seqs))
-            run.publisher(run.keys.acks(worker)).put(ack)
-        if outcome.contexts and run.session.worker is not None:
-            batch = run.session.context_batch(outcome.contexts)
-            run.publisher(run.keys.contexts(run.session.worker)).put(to_bytes(batch))
         for row in run.session.trace_rows:
             run.store.trace.append(row)
         for row in run.session.update_rows:
@@ -186,6 +182,11 @@ class TeacherService:
         run.session.update_rows.clear()
         if outcome.updated:
             run.store.save_checkpoint(run.session.state_dict())
+        for worker, seqs in outcome.acks.items():
+            run.publisher(run.keys.acks(worker)).put(to_bytes(_ack(run, worker, seqs)))
+        if outcome.contexts and run.session.worker is not None:
+            batch = run.session.context_batch(outcome.contexts)
+            run.publisher(run.keys.contexts(run.session.worker)).put(to_bytes(batch))
 
     def publish_status(self) -> None:
         for run in self.runs.values():

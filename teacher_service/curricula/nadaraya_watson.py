@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 _NEAREST_FALLBACK = 10
-_CHUNK = 4096
+_CHUNK_ELEMENTS = 1 << 18  # a [rows, n_train] float64 block of 2 MiB: one core's L2
 
 
 class NadarayaWatson:
@@ -23,15 +23,45 @@ class NadarayaWatson:
         self.radius = 3.0 * lengthscale
         self.max_neighbours = max(1, int(0.5 * self.contexts.shape[0]))
         self.rng = rng
+        # The log-kernel -|q - c|^2 / (2h^2) as one product [q, -|q|^2/(2h^2), 1] . [c/h^2, 1, -|c|^2/(2h^2)].
+        scale = 1.0 / (2.0 * lengthscale**2)
+        sq_norms = np.sum(self.contexts**2, axis=1)
+        self._train_features = np.vstack((2.0 * scale * self.contexts.T, np.ones_like(sq_norms), -scale * sq_norms))
+        self._scale = scale
+        self._min_log_kernel = -scale * self.radius**2  # in radius <=> log-kernel >= this (-4.5)
+        self._returns_and_ones = np.stack((self.returns, np.ones_like(self.returns)), axis=1)
+        self._chunk = max(64, _CHUNK_ELEMENTS // max(1, self.contexts.shape[0]))
 
     def predict(self, queries: np.ndarray) -> np.ndarray:
         """Predicted return for each query; any leading shape, last axis = context dim."""
         queries = np.asarray(queries, dtype=np.float64)
         flat = queries.reshape(-1, queries.shape[-1])
-        out = np.concatenate([self._predict_rows(flat[i : i + _CHUNK]) for i in range(0, len(flat), _CHUNK)])
+        step = self._chunk
+        out = np.concatenate([self._predict_rows(flat[i : i + step]) for i in range(0, len(flat), step)])
         return out.reshape(queries.shape[:-1])
 
     def _predict_rows(self, queries: np.ndarray) -> np.ndarray:
+        """Rows with 1..max_neighbours points in radius take the fast path; the rest the general one.
+
+        In radius the log-kernel lies in [-4.5, 0], so those weights need no shift to stay finite.
+        """
+        features = np.hstack((queries, -self._scale * np.sum(queries**2, axis=1, keepdims=True), np.ones((len(queries), 1))))
+        log_kernel = features @ self._train_features
+        inside = log_kernel >= self._min_log_kernel
+        counts = np.count_nonzero(inside, axis=1)
+        regular = (counts > 0) & (counts <= self.max_neighbours)
+        np.maximum(log_kernel, self._min_log_kernel, out=log_kernel)  # keeps exp off its slow underflow path
+        weights = np.exp(log_kernel, out=log_kernel)
+        weights *= inside
+        sums = weights @ self._returns_and_ones
+        out = np.divide(sums[:, 0], sums[:, 1], out=np.empty(len(queries)), where=regular)
+        special = np.flatnonzero(~regular)
+        if special.size:
+            out[special] = self._predict_general(queries[special])
+        return out
+
+    def _predict_general(self, queries: np.ndarray) -> np.ndarray:
+        """Any rows, including those with no point in radius or more than max_neighbours of them."""
         sq_dists = (
             np.sum(queries**2, axis=1)[:, None]
             + np.sum(self.contexts**2, axis=1)[None, :]

@@ -1,0 +1,304 @@
+"""The teacher's cost on one core: per finished episode, per CURROT update, batched vs looped ensembles.
+
+    taskset -c 0 python bench/teacher_cost.py        # writes bench/results/teacher_cost.json
+
+Timings are never asserted; they are written with their spread, and every ratio comes from one run
+with the two sides interleaved round by round, so slow phases of a shared machine hit both.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from protocol.episode import Episode
+from protocol.presets import POINT_MASS, Preset
+from teacher_service.curricula.cp_drl import CPDRL, make_cp_drl
+from teacher_service.curricula.currot import Currot, make_currot
+from teacher_service.curricula.nadaraya_watson import NadarayaWatson
+from teacher_service.ensembles import COMPONENTS, CausalEnsembles, component_data
+
+RESULTS = Path(__file__).parent / "results"
+BIPEDAL_SIZED = replace(POINT_MASS, name="bipedal_sized", state_dim=24, action_dim=4, max_episode_steps=2000)
+CURROT_500 = replace(POINT_MASS, currot=replace(POINT_MASS.currot, n_particles=500, n_update=50))
+TARGETS = {"point_mass_episode_ms": 5.0, "point_mass_episode_goal_ms": 2.0, "currot_update_n500_s": 0.5,
+           "batched_speedup": 4.0}
+
+
+# -- shared with bench/overhead.py ------------------------------------------------------------------
+
+
+def machine() -> dict[str, Any]:
+    """Where and when this ran: cores, CPU model, affinity, load, versions."""
+    model = next(
+        (line.split(":", 1)[1].strip() for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines()
+         if line.startswith("Model name")), "unknown",
+    )
+    return {
+        "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "nproc": os.cpu_count(),
+        "cpu_model": model,
+        "affinity": sorted(os.sched_getaffinity(0)),
+        "loadavg": os.getloadavg(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "command": " ".join([os.path.basename(sys.executable), *sys.argv]),
+    }
+
+
+def summary(values: list[float], scale: float = 1.0) -> dict[str, float]:
+    """Median and spread (10th/90th percentile, min, max) of samples, multiplied by `scale`."""
+    a = np.asarray(values, dtype=np.float64) * scale
+    p10, median, p90 = np.percentile(a, [10, 50, 90])
+    return {"median": float(median), "p10": float(p10), "p90": float(p90), "min": float(a.min()),
+            "max": float(a.max()), "n": int(a.size)}
+
+
+def write(name: str, result: dict[str, Any]) -> Path:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / name
+    path.write_text(json.dumps(result, indent=2) + "\n")
+    return path
+
+
+# -- episodes ---------------------------------------------------------------------------------------
+
+
+def random_episode(preset: Preset, rng: np.random.Generator) -> Episode:
+    """A full-length episode of random data with the preset's dimensions (its cost is what matters)."""
+    t = preset.max_episode_steps
+    states = rng.standard_normal((t + 1, preset.state_dim))
+    rewards = rng.standard_normal(t)
+    return Episode(
+        context=preset.sample_initial(1, rng)[0], states=states[:-1], actions=rng.uniform(-1, 1, (t, preset.action_dim)),
+        rewards=rewards, next_states=states[1:], dones=np.zeros(t, dtype=bool),
+        discounted_return=float(rewards[0]), undiscounted_return=float(rewards.sum()), success=False,
+    )
+
+
+def seconds(call: Callable[[], Any]) -> float:
+    start = time.perf_counter()
+    call()
+    return time.perf_counter() - start
+
+
+# -- (a) per finished episode -----------------------------------------------------------------------
+
+
+def episode_cost(preset: Preset, rounds: int, per_round: int, warmup: int) -> dict[str, Any]:
+    """`CPDRL.update` on episodes that trigger no distribution update, and `CausalEnsembles.observe` alone."""
+    rng = np.random.default_rng(0)
+    episodes = [random_episode(preset, rng) for _ in range(per_round)]
+    curriculum: CPDRL = make_cp_drl(preset, seed=0)
+    ensembles = CausalEnsembles(preset.state_dim, preset.action_dim, preset.cp_drl, torch.Generator().manual_seed(0))
+    for episode in episodes[:warmup]:
+        curriculum.update(episode)
+        ensembles.observe(episode)
+    update_s: list[float] = []
+    observe_s: list[float] = []
+    updates_skipped = 0
+    for _ in range(rounds):
+        for episode in episodes:
+            version = curriculum.version
+            elapsed = seconds(lambda: curriculum.update(episode))
+            if curriculum.version == version:
+                update_s.append(elapsed)
+            else:
+                updates_skipped += 1
+        observe_s += [seconds(lambda: ensembles.observe(episode)) for episode in episodes]
+    update, observe = summary(update_s, 1e3), summary(observe_s, 1e3)
+    return {
+        "episode_steps": preset.max_episode_steps, "state_dim": preset.state_dim, "action_dim": preset.action_dim,
+        "ensemble_size": preset.cp_drl.ensemble_size,
+        "update_ms": update, "observe_ms": observe,
+        "bookkeeping_ms_median": update["median"] - observe["median"],
+        "calls_with_distribution_update_left_out": updates_skipped,
+    }
+
+
+# -- (b) one CURROT distribution update -------------------------------------------------------------
+
+
+def synthetic_returns(contexts: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Wide gates succeed, narrow ones fail: delta = 4 is crossed at gate width 3 (noise sd 0.5)."""
+    return 8.0 / (1.0 + np.exp(-2.0 * (contexts[:, 1] - 3.0))) + rng.normal(0.0, 0.5, contexts.shape[0])
+
+
+def mid_run(curriculum: Currot, rng: np.random.Generator, min_updates: int, max_updates: int) -> int:
+    """Drive updates until the gate is open and both buffers are full; returns the updates made."""
+    n = curriculum.settings.n_particles
+    for made in range(1, max_updates + 1):
+        contexts = np.stack([curriculum.sample() for _ in range(curriculum.settings.n_update)])
+        curriculum.update_distribution(contexts, synthetic_returns(contexts, rng))
+        full = curriculum.success_buffer.returns.shape[0] == n and curriculum.fail_returns.shape[0] == n
+        if made >= min_updates and curriculum.threshold_reached and full:
+            return made
+    raise RuntimeError(f"no mid-run state after {max_updates} updates")
+
+
+def currot_update_cost(preset: Preset, timed: int) -> dict[str, Any]:
+    rng = np.random.default_rng(1)
+    curriculum = make_currot(preset, seed=0)
+    settings = curriculum.settings
+    warm = mid_run(curriculum, rng, min_updates=10, max_updates=400)
+    update_s = []
+    for _ in range(timed):
+        contexts = np.stack([curriculum.sample() for _ in range(settings.n_update)])
+        returns = synthetic_returns(contexts, rng)
+        update_s.append(seconds(lambda: curriculum.update_distribution(contexts, returns)))
+    # The performance model alone, on the update's largest query: n particles x 100 ball candidates.
+    model = NadarayaWatson(
+        np.concatenate((curriculum.fail_contexts, curriculum.success_buffer.contexts)),
+        np.concatenate((curriculum.fail_returns, curriculum.success_buffer.returns)),
+        lengthscale=0.3 * np.sqrt(settings.epsilon), rng=rng,
+    )
+    queries = curriculum.particles[:, None, :] + rng.normal(0.0, np.sqrt(settings.epsilon) / 2, (settings.n_particles, 100, 2))
+    predict_s = [seconds(lambda: model.predict(queries)) for _ in range(max(3, timed // 2))]
+    return {
+        "n_particles": settings.n_particles, "n_update": settings.n_update, "warmup_updates": warm,
+        "success_buffer": int(curriculum.success_buffer.returns.shape[0]), "fail_buffer": int(curriculum.fail_returns.shape[0]),
+        "threshold_reached": bool(curriculum.threshold_reached),
+        "update_s": summary(update_s),
+        "nadaraya_watson_candidates": {"queries": int(queries.shape[0] * queries.shape[1]),
+                                       "train_points": int(model.contexts.shape[0]), "predict_s": summary(predict_s)},
+    }
+
+
+# -- (c) batched ensemble against K separate models -------------------------------------------------
+
+
+class LoopMLP(nn.Module):
+    def __init__(self, in_dim: int, hidden: int, out_dim: int) -> None:
+        super().__init__()
+        self.hidden, self.output = nn.Linear(in_dim, hidden), nn.Linear(hidden, out_dim)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.output(torch.relu(self.hidden(x)))
+
+
+class LoopVAE(nn.Module):
+    def __init__(self, x_dim: int, latent: int, beta: float) -> None:
+        super().__init__()
+        self.latent, self.beta = latent, beta
+        self.encoder, self.decoder = nn.Linear(x_dim, 2 * latent), nn.Linear(latent, x_dim)
+
+    def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """The sampled reconstruction and the paper's loss: per-sample squared error + beta * KL, averaged."""
+        mu, logvar = self.encoder(x).chunk(2, dim=-1)
+        recon = self.decoder(mu + torch.randn_like(mu) * torch.exp(0.5 * logvar))
+        kl = -0.5 * (1 + logvar - mu.pow(2) - logvar.exp()).sum(dim=1)
+        return recon, ((recon - x).pow(2).sum(dim=1) + self.beta * kl).mean()
+
+
+class LoopEnsembles:
+    """The reference's layout (ALGORITHM.md 2.4): 4 x K separate models, each with its own Adam; per
+    member a forward on the whole episode, then zero_grad, backward and one step."""
+
+    def __init__(self, preset: Preset) -> None:
+        s, joint = preset.cp_drl, preset.state_dim + preset.action_dim
+        build: dict[str, Callable[[], nn.Module]] = {
+            "state": lambda: LoopVAE(preset.state_dim, s.state_latent, s.beta),
+            "transition": lambda: LoopMLP(joint, s.transition_hidden, preset.state_dim),
+            "action": lambda: LoopVAE(preset.action_dim, s.action_latent, s.beta),
+            "reward": lambda: LoopMLP(joint, s.reward_hidden, 1),
+        }
+        self.settings = s
+        self.members = {name: [build[name]() for _ in range(s.ensemble_size)] for name in COMPONENTS}
+        self.optimisers = {
+            name: [torch.optim.Adam(m.parameters(), lr=s.learning_rate) for m in models]
+            for name, models in self.members.items()
+        }
+
+    def observe(self, episode: Episode) -> dict[str, float]:
+        data = component_data(episode, self.settings.alignment)
+        scores = {}
+        for name in COMPONENTS:
+            inputs, targets = data[name]
+            predictions = []
+            for model, optimiser in zip(self.members[name], self.optimisers[name]):
+                if isinstance(model, LoopVAE):
+                    prediction, loss = model(inputs)
+                else:
+                    prediction = model(inputs)
+                    loss = nn.functional.mse_loss(prediction, targets)
+                predictions.append(prediction.detach())
+                optimiser.zero_grad()
+                loss.backward()
+                optimiser.step()
+            scores[name] = torch.stack(predictions).std(dim=0).mean().item()
+        return scores
+
+
+def batched_vs_loop(preset: Preset, rounds: int, per_round: int, warmup: int) -> dict[str, Any]:
+    rng = np.random.default_rng(2)
+    episodes = [random_episode(preset, rng) for _ in range(per_round)]
+    batched = CausalEnsembles(preset.state_dim, preset.action_dim, preset.cp_drl, torch.Generator().manual_seed(0))
+    loop = LoopEnsembles(preset)
+    for episode in episodes[:warmup]:
+        batched.observe(episode)
+        loop.observe(episode)
+    batched_s, loop_s, ratios = [], [], []
+    for _ in range(rounds):
+        b = [seconds(lambda: batched.observe(episode)) for episode in episodes]
+        lp = [seconds(lambda: loop.observe(episode)) for episode in episodes]
+        batched_s += b
+        loop_s += lp
+        ratios.append(float(np.median(lp) / np.median(b)))
+    return {
+        "episode_steps": preset.max_episode_steps, "batched_ms": summary(batched_s, 1e3), "loop_ms": summary(loop_s, 1e3),
+        "speedup_per_round": ratios, "speedup": summary(ratios),
+    }
+
+
+# -- the whole benchmark ----------------------------------------------------------------------------
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds per measurement")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: few rounds, not for figures")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    rounds = 2 if args.quick else args.rounds
+    info = machine()
+    per_episode = {
+        "point_mass": episode_cost(POINT_MASS, rounds, per_round=10 if args.quick else 100, warmup=20),
+        "bipedal_sized": episode_cost(BIPEDAL_SIZED, rounds, per_round=3 if args.quick else 20, warmup=3),
+    }
+    currot = {
+        "n100": currot_update_cost(POINT_MASS, timed=4 if args.quick else 20),
+        "n500": currot_update_cost(CURROT_500, timed=3 if args.quick else 10),
+    }
+    ensembles = {
+        "point_mass": batched_vs_loop(POINT_MASS, rounds, per_round=10 if args.quick else 40, warmup=5),
+        "bipedal_sized": batched_vs_loop(BIPEDAL_SIZED, rounds, per_round=2 if args.quick else 6, warmup=2),
+    }
+    pm_ms = per_episode["point_mass"]["update_ms"]["median"]
+    met = {
+        "point_mass_episode_le_5ms": pm_ms <= TARGETS["point_mass_episode_ms"],
+        "point_mass_episode_goal_2ms": pm_ms <= TARGETS["point_mass_episode_goal_ms"],
+        "currot_update_n500_le_0.5s": currot["n500"]["update_s"]["median"] <= TARGETS["currot_update_n500_s"],
+        **{f"batched_ge_4x_{name}": r["speedup"]["median"] >= TARGETS["batched_speedup"] for name, r in ensembles.items()},
+    }
+    info["loadavg_after"] = os.getloadavg()
+    result = {"machine": info, "quick": args.quick, "targets": TARGETS, "met": met,
+              "per_episode": per_episode, "currot_update": currot, "batched_vs_loop": ensembles}
+    print(json.dumps({"met": met, "pm_update_ms": pm_ms, "n500_s": currot["n500"]["update_s"]["median"]}, indent=2))
+    print("wrote", write("teacher_cost.quick.json" if args.quick else "teacher_cost.json", result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,51 @@
+"""A finished run's small record (kilobytes): what results/ keeps and reports are made from.
+
+Checkpoints, episode logs and TensorBoard files stay in the run directory and are never committed;
+the record keeps the config with its hash, the metrics per update, the evaluations, and the curriculum
+trace (gzipped), plus the wall time and the commit that produced it.
+"""
+from __future__ import annotations
+
+import gzip
+import json
+import platform
+import shutil
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+RECORD = "record.json"
+
+
+def has_record(results: Path, run_id: str) -> bool:
+    return (results / run_id / RECORD).exists()
+
+
+def current_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True,
+                             cwd=Path(__file__).resolve().parent)
+        return out.stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def export_record(run_dir: Path, results: Path, wall_time_s: float) -> Path:
+    """Copy the small files of a finished run into results/<run_id>/ and write record.json last
+    (its presence marks the record complete, so an interrupted export is redone)."""
+    target = results / run_dir.name
+    target.mkdir(parents=True, exist_ok=True)
+    for name in ("config.json", "metrics.csv", "evaluations.csv"):
+        shutil.copyfile(run_dir / name, target / name)
+    with open(run_dir / "trace.csv", "rb") as source, gzip.open(target / "trace.csv.gz", "wb", mtime=0) as sink:
+        shutil.copyfileobj(source, sink)
+    record: dict[str, Any] = {
+        "run_id": run_dir.name,
+        "wall_time_s": round(wall_time_s, 1),
+        "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "commit": current_commit(),
+        "machine": {"node": platform.node(), "processor": platform.processor(), "python": platform.python_version()},
+    }
+    (target / RECORD).write_text(json.dumps(record, indent=2))
+    return target
