@@ -72,8 +72,8 @@ class JobConfig:
                 epochs=self.epochs, window=self.window, curriculum=dict(self.curriculum.get(method, {})),
                 ppo=dict(self.ppo), overrides=dict(self.evaluation),
             )
+            for seed in self.seeds  # seed-major: a sweep cut short still has every method at its first seeds
             for method in self.methods
-            for seed in self.seeds
         ]
 
     def to_dict(self) -> dict[str, Any]:

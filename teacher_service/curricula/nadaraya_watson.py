@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 _NEAREST_FALLBACK = 10
-_CHUNK_ELEMENTS = 1 << 18  # a [rows, n_train] float64 block of 2 MiB: one core's L2
+_CHUNK_ELEMENTS = 1 << 17  # a [rows, n_train] float64 block of 1 MiB, well inside a core's 2 MiB L2
 
 
 class NadarayaWatson:
@@ -23,7 +23,7 @@ class NadarayaWatson:
         self.radius = 3.0 * lengthscale
         self.max_neighbours = max(1, int(0.5 * self.contexts.shape[0]))
         self.rng = rng
-        # The log-kernel -|q - c|^2 / (2h^2) as one product [q, -|q|^2/(2h^2), 1] . [c/h^2, 1, -|c|^2/(2h^2)].
+        # The log-kernel -|q - c|^2 / (2h^2) as one product [q, -|q|^2/(2h^2), 1] . [c/h^2, 1, -|c|^2/(2h^2)]
         scale = 1.0 / (2.0 * lengthscale**2)
         sq_norms = np.sum(self.contexts**2, axis=1)
         self._train_features = np.vstack((2.0 * scale * self.contexts.T, np.ones_like(sq_norms), -scale * sq_norms))
@@ -45,7 +45,8 @@ class NadarayaWatson:
 
         In radius the log-kernel lies in [-4.5, 0], so those weights need no shift to stay finite.
         """
-        features = np.hstack((queries, -self._scale * np.sum(queries**2, axis=1, keepdims=True), np.ones((len(queries), 1))))
+        sq_norms = np.sum(queries**2, axis=1, keepdims=True)
+        features = np.hstack((queries, -self._scale * sq_norms, np.ones_like(sq_norms)))
         log_kernel = features @ self._train_features
         inside = log_kernel >= self._min_log_kernel
         counts = np.count_nonzero(inside, axis=1)

@@ -17,7 +17,7 @@ def test_command_line_overrides_and_run_expansion():
     job = load_job(None, {"methods": ["cp_drl", "random"], "seeds": [1, 2], "epochs": 200, "workers": None})
     runs = job.runs()
     assert [r.run_id for r in runs] == [
-        "point_mass-cp_drl-s1", "point_mass-cp_drl-s2", "point_mass-random-s1", "point_mass-random-s2"
+        "point_mass-cp_drl-s1", "point_mass-random-s1", "point_mass-cp_drl-s2", "point_mass-random-s2"
     ]
     assert all(r.epochs == 200 for r in runs) and job.workers == 2
 

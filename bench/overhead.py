@@ -1,0 +1,193 @@
+"""The service's overhead: PPO + cp_drl on Point Mass in-process against a real teacher and worker.
+
+    python bench/overhead.py                   # writes bench/results/overhead.json (about 10 minutes)
+
+Both sides run the same job (same seeds, so the same curriculum states, checked by their hashes) as
+fresh processes: `taskset -c 0` on every process ("pinned"), then on all cores ("unpinned"), in the
+order in-process, service, in-process, service, ... What is timed is the training, not start-up:
+  in-process: the `run_in_process` call, in its own process;
+  service:    from the worker's "joined run" log line to the mtime of its final model.zip, which it
+              writes right after its last epoch (the checkpoints it writes are service costs, kept in).
+Both windows hold the Student's construction, the epoch-0 evaluation and the training epochs.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from protocol.presets import POINT_MASS
+from teacher_cost import machine, summary, write
+
+EPOCHS = 4
+JOB = {"methods": ["cp_drl"], "seeds": [1], "window": 2, "workers": 1,
+       "evaluation": {"eval_every": 5, "eval_episodes": 10}}  # full PPO settings; one small evaluation
+TARGET, GOAL = 0.95, 0.97
+
+
+def job_config(out: Path, epochs: int) -> dict[str, Any]:
+    return {**JOB, "epochs": epochs, "out": str(out / "runs"), "namespace": f"bench{os.getpid()}"}
+
+
+def cpdrl(cpus: str, *args: str) -> list[str]:
+    return ["taskset", "-c", cpus, sys.executable, "-m", "cpdrl", "-v", *args]
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def wait_for_line(log: Path, text: str, process: subprocess.Popen, timeout: float = 120.0) -> str:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for line in log.read_text().splitlines():
+            if text in line:
+                return line
+        if process.poll() is not None:
+            raise RuntimeError(f"{process.args[3:]} exited with {process.returncode}: {log.read_text()[-2000:]}")
+        time.sleep(0.05)
+    raise TimeoutError(f"no {text!r} in {log} after {timeout} s")
+
+
+def log_time(line: str) -> float:
+    """The wall-clock time of a `cpdrl -v` log line (asctime, local time, milliseconds)."""
+    return datetime.datetime.strptime(line[:23], "%Y-%m-%d %H:%M:%S,%f").timestamp()
+
+
+def stop(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+# -- the two sides ----------------------------------------------------------------------------------
+
+
+def run_service(cpus: str, epochs: int, tmp: Path) -> dict[str, Any]:
+    """A teacher, then (once it serves) one worker; both `cpdrl` processes under `taskset -c cpus`."""
+    job = job_config(tmp, epochs)
+    job_file, endpoint = tmp / "job.json", free_endpoint()
+    job_file.write_text(json.dumps(job))
+    teacher_log, worker_log = tmp / "teacher.log", tmp / "worker.log"
+    with open(teacher_log, "w") as tlog, open(worker_log, "w") as wlog:
+        teacher = subprocess.Popen(cpdrl(cpus, "teacher", "--job-json", str(job_file), "--listen", endpoint),
+                                   stdout=tlog, stderr=subprocess.STDOUT)
+        try:
+            wait_for_line(teacher_log, "teacher serving", teacher)
+            from cpdrl.config import JobConfig
+
+            spec = JobConfig.from_dict(job).runs()[0]
+            started = time.time()
+            worker = subprocess.Popen(
+                cpdrl(cpus, "worker", "--run", spec.run_id, "--preset", spec.preset, "--namespace", job["namespace"],
+                      "--connect", endpoint, "--out", job["out"]),
+                stdout=wlog, stderr=subprocess.STDOUT,
+            )
+            if worker.wait(timeout=1800) != 0:
+                raise RuntimeError(f"worker exited with {worker.returncode}: {worker_log.read_text()[-2000:]}")
+            ended = time.time()
+        finally:
+            stop(teacher)
+    joined = log_time(wait_for_line(worker_log, "joined run", worker))
+    trained = (Path(job["out"]) / spec.run_id / "student" / "model.zip").stat().st_mtime
+    with open(Path(job["out"]) / spec.run_id / "metrics.csv", newline="") as f:
+        hashes = [row["state_hash"] for row in csv.DictReader(f)]
+    return {"train_s": trained - joined, "worker_process_s": ended - started, "state_hashes": hashes}
+
+
+def run_inprocess(cpus: str, epochs: int, tmp: Path) -> dict[str, Any]:
+    """This script's `inprocess` command in a fresh process under `taskset -c cpus`."""
+    job_file, result = tmp / "job.json", tmp / "inprocess.json"
+    job_file.write_text(json.dumps(job_config(tmp, epochs)))
+    command = ["taskset", "-c", cpus, sys.executable, __file__, "inprocess", str(job_file), str(result)]
+    started = time.time()
+    subprocess.run(command, check=True)
+    return {**json.loads(result.read_text()), "process_s": time.time() - started}
+
+
+def inprocess_command(job_file: str, result_file: str) -> None:
+    """One timed `run_in_process` of the job's single run; the timing and update hashes go to result_file."""
+    from cpdrl.config import JobConfig
+    from cpdrl.inprocess import run_in_process
+
+    spec = JobConfig.from_dict(json.loads(Path(job_file).read_text())).runs()[0]
+    start = time.perf_counter()
+    record, _, student = run_in_process(
+        spec.resolved_preset(), spec.method, spec.seed, spec.epochs, window=spec.window, curriculum_options=spec.curriculum
+    )
+    train_s = time.perf_counter() - start
+    Path(result_file).write_text(json.dumps({
+        "train_s": train_s, "env_steps": int(student.model.num_timesteps),
+        "state_hashes": [row["state_hash"] for row in record.updates],
+    }))
+
+
+# -- the whole benchmark ----------------------------------------------------------------------------
+
+
+def compare(cpus: str, repeats: int, epochs: int, env_steps: int) -> dict[str, Any]:
+    """Alternating in-process and service runs; the ratio of each adjacent pair, and of the medians."""
+    runs: dict[str, list[dict[str, Any]]] = {"inprocess": [], "service": []}
+    for _ in range(repeats):
+        for side, run in (("inprocess", run_inprocess), ("service", run_service)):
+            with tempfile.TemporaryDirectory(prefix=f"bench-{side}-") as tmp:
+                result = {**run(cpus, epochs, Path(tmp)), "loadavg_after": os.getloadavg()}
+            result["steps_per_s"] = env_steps / result["train_s"]
+            runs[side].append(result)
+            print(f"  cpus {cpus} {side:9s} {result['train_s']:6.2f} s  {result['steps_per_s']:6.0f} steps/s", flush=True)
+    speed = {side: [r["steps_per_s"] for r in rs] for side, rs in runs.items()}
+    pair_ratios = [s / i for i, s in zip(speed["inprocess"], speed["service"])]
+    reference = runs["inprocess"][0]["state_hashes"]
+    return {
+        "cpus": cpus, "runs": runs,
+        "steps_per_s": {side: summary(values) for side, values in speed.items()},
+        "ratio_per_pair": pair_ratios, "ratio": summary(pair_ratios),
+        "ratio_of_medians": float(np.median(speed["service"]) / np.median(speed["inprocess"])),
+        "same_curriculum_states": all(r["state_hashes"] == reference for rs in runs.values() for r in rs),
+    }
+
+
+def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "inprocess":
+        inprocess_command(*sys.argv[2:4])
+        return
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3, help="pairs (in-process, service) per setting")
+    parser.add_argument("--epochs", type=int, default=EPOCHS, help="PPO epochs (rollouts of 4096 steps) per run")
+    args = parser.parse_args()
+    info = machine()
+    env_steps = args.epochs * POINT_MASS.ppo.n_steps  # SB3 collects exactly n_steps per epoch
+    all_cpus = f"0-{os.cpu_count() - 1}"
+    settings = {"pinned": compare("0", args.repeats, args.epochs, env_steps),
+                "unpinned": compare(all_cpus, args.repeats, args.epochs, env_steps)}
+    info["loadavg_after"] = os.getloadavg()
+    pinned = settings["pinned"]["ratio"]["median"]
+    result = {
+        "machine": info, "job": {**JOB, "epochs": args.epochs}, "env_steps_per_run": env_steps,
+        "target": {"pinned_ratio_at_least": TARGET, "goal": GOAL},
+        "met": {"pinned_ge_0.95": pinned >= TARGET, "pinned_ge_0.97": pinned >= GOAL}, **settings,
+    }
+    print(json.dumps({"met": result["met"], **{k: v["ratio"] for k, v in settings.items()}}, indent=2))
+    print("wrote", write("overhead.json", result))
+
+
+if __name__ == "__main__":
+    main()
