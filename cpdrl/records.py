@@ -38,8 +38,10 @@ def export_record(run_dir: Path, results: Path, wall_time_s: float) -> Path:
     target.mkdir(parents=True, exist_ok=True)
     for name in ("config.json", "metrics.csv", "evaluations.csv"):
         shutil.copyfile(run_dir / name, target / name)
-    with open(run_dir / "trace.csv", "rb") as source, gzip.open(target / "trace.csv.gz", "wb", mtime=0) as sink:
-        shutil.copyfileobj(source, sink)
+    for name in ("trace.csv", "particles.csv"):
+        if (run_dir / name).exists():
+            with open(run_dir / name, "rb") as source, gzip.open(target / f"{name}.gz", "wb", mtime=0) as sink:
+                shutil.copyfileobj(source, sink)
     record: dict[str, Any] = {
         "run_id": run_dir.name,
         "wall_time_s": round(wall_time_s, 1),

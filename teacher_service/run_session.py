@@ -20,6 +20,9 @@ from teacher_service.dealer import ContextDealer, DealtContext
 from teacher_service.state_hash import state_digest
 
 
+PARTICLE_SNAPSHOT_EVERY = 10  # updates; about every 5 epochs in Point Mass, kilobytes per run
+
+
 @dataclass
 class Outcome:
     """What handling one message asks the service to do: durable records first, then acks and sends."""
@@ -54,6 +57,7 @@ class RunSession:
         self.last_eval_epoch = 0
         self.update_rows: list[dict[str, Any]] = []  # one per distribution update, drained by the service
         self.trace_rows: list[dict[str, Any]] = []  # one per applied episode: the curriculum trace
+        self.particle_rows: list[dict[str, Any]] = []  # the contexts in use, every PARTICLE_SNAPSHOT_EVERY updates
 
     # -- workers ---------------------------------------------------------------------------------
 
@@ -126,6 +130,8 @@ class RunSession:
         updated = self.curriculum.version != version
         if updated:
             self.update_rows.append(self.update_row())
+            if self.curriculum.version % PARTICLE_SNAPSHOT_EVERY == 1:
+                self.particle_rows += self.particle_snapshot()
         record = raw if raw is not None else to_bytes(message)
         sends = [new] if self.worker is not None else []
         return Outcome([record], {worker: [message.seq]}, sends, updated)
@@ -141,6 +147,13 @@ class RunSession:
             "length": int(message.rewards.shape[0]),
             "success": bool(message.success),
         }
+
+    def particle_snapshot(self) -> list[dict[str, Any]]:
+        names = self.preset.context_space.names
+        return [
+            {"update": self.curriculum.version, "episodes": self.dealer.applied, **dict(zip(names, map(float, p)))}
+            for p in self.curriculum.contexts_in_use()
+        ]
 
     def update_row(self) -> dict[str, Any]:
         """The metrics of the update just made, with the digest of the whole curriculum state after it."""

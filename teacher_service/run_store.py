@@ -83,14 +83,19 @@ class CsvLog:
         self.fields: list[str] = list(self.rows[0].keys()) if self.rows else []
 
     def append(self, row: dict[str, Any]) -> None:
-        self.rows.append(row)
-        new = [k for k in row if k not in self.fields]
+        self.extend([row])
+
+    def extend(self, rows: list[dict[str, Any]]) -> None:
+        if not rows:
+            return
+        self.rows += rows
+        new = [k for row in rows for k in row if k not in self.fields]
         if new or not self.path.exists():
-            self.fields += new
+            self.fields += list(dict.fromkeys(new))
             self._rewrite()
         else:
             with open(self.path, "a", newline="") as f:
-                csv.DictWriter(f, self.fields).writerow(row)
+                csv.DictWriter(f, self.fields).writerows(rows)
 
     def _rewrite(self) -> None:
         with open(self.path, "w", newline="") as f:
@@ -120,6 +125,7 @@ class RunStore:
         self.metrics = CsvLog(self.dir / "metrics.csv")
         self.evaluations = CsvLog(self.dir / "evaluations.csv")
         self.trace = CsvLog(self.dir / "trace.csv")
+        self.particles = CsvLog(self.dir / "particles.csv")
         self._tensorboard = None
 
     def log_metrics(self, row: dict[str, Any]) -> None:

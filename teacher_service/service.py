@@ -174,12 +174,13 @@ class TeacherService:
             run.store.episodes.append(record)
         if outcome.log_records:
             run.store.episodes.sync()
-        for row in run.session.trace_rows:
-            run.store.trace.append(row)
+        run.store.trace.extend(run.session.trace_rows)
         for row in run.session.update_rows:
             run.store.log_metrics(row)
+        run.store.particles.extend(run.session.particle_rows)
         run.session.trace_rows.clear()
         run.session.update_rows.clear()
+        run.session.particle_rows.clear()
         if outcome.updated:
             run.store.save_checkpoint(run.session.state_dict())
         for worker, seqs in outcome.acks.items():

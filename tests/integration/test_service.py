@@ -42,6 +42,8 @@ def test_two_workers_each_apply_every_episode_once(tmp_path):
         assert config["config"]["run_id"] == spec.run_id and len(config["config_hash"]) == 16
         assert len((run_dir / "metrics.csv").read_text().splitlines()) >= 3  # >= 2 updates
         assert (run_dir / "checkpoints" / "teacher.pt").exists()
+        particles = (run_dir / "particles.csv").read_text().splitlines()
+        assert particles[0].startswith("update,episodes,gate_pos,gate_width") and len(particles) - 1 == 100
         assert (run_dir / "student" / "model.zip").exists()
 
 
