@@ -64,6 +64,6 @@ def run_in_process(
         returns = result.discounted_returns if preset.eval_return_kind == "discounted" else result.undiscounted_returns
         record.evaluations.append({"epoch": epoch, "env_steps": env_steps, "return": float(np.mean(returns))})
 
-    student = Student(preset, seed, queue.popleft, on_episode, on_evaluation)
+    student = Student(preset, seed, queue.popleft, on_episode, on_evaluation, total_epochs=epochs)
     student.train(epochs)
     return record, curriculum, student

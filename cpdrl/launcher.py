@@ -48,6 +48,7 @@ class Launcher:
         }
         self.skipped = [spec.run_id for spec in job.runs() if spec.run_id not in self.specs]
         self.started: dict[str, float] = {}
+        self.finished: list[str] = []
         self.endpoint = job.network.listen[0] if job.network.listen else free_loopback_endpoint()
         self.out = Path(job.out)
         self.lease_ms = lease_ms
@@ -77,7 +78,6 @@ class Launcher:
         if not self.specs:
             return 0
         pending = deque(self.specs)
-        done: list[str] = []
         self.teacher = subprocess.Popen(self.teacher_command())
         statuses: queue.Queue[bytes] = queue.Queue()
         session = open_session(build_config("worker", connect=[self.endpoint.replace("0.0.0.0", "127.0.0.1")]))
@@ -101,7 +101,7 @@ class Launcher:
                         continue
                     del self.workers[run_id]
                     if code == 0:
-                        done.append(run_id)
+                        self.finished.append(run_id)
                         wall = time.monotonic() - self.started[run_id]
                         print(f"cpdrl: {run_id} finished in {wall / 60:.1f} min")
                         if self.results is not None:
@@ -133,10 +133,13 @@ class Launcher:
             self.stop()
 
     def print_progress(self) -> None:
-        for run_id, spec in self.specs.items():
-            status = self.status.get(run_id)
+        """One line per run in training; the others are counted."""
+        waiting = len(self.specs) - len(self.workers) - len(self.finished)
+        print(f"cpdrl: {len(self.finished)} runs finished, {len(self.workers)} training, {waiting} waiting")
+        for run_id in self.workers:
+            spec, status = self.specs[run_id], self.status.get(run_id)
             if status is None:
-                print(f"  {run_id:32s} waiting")
+                print(f"  {run_id:32s} starting")
                 continue
             w2 = f"{status.w2_to_target:5.2f}" if status.w2_to_target > 0 else "    -"  # none before the first window
             print(

@@ -40,7 +40,7 @@ def export_record(run_dir: Path, results: Path, wall_time_s: float) -> Path:
         shutil.copyfile(run_dir / name, target / name)
     for name in ("trace.csv", "particles.csv"):
         if (run_dir / name).exists():
-            with open(run_dir / name, "rb") as source, gzip.open(target / f"{name}.gz", "wb", mtime=0) as sink:
+            with open(run_dir / name, "rb") as source, gzip.GzipFile(target / f"{name}.gz", "wb", mtime=0) as sink:
                 shutil.copyfileobj(source, sink)
     record: dict[str, Any] = {
         "run_id": run_dir.name,

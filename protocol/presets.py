@@ -65,6 +65,23 @@ class PPOSettings:
 
 
 @dataclass(frozen=True)
+class SACSettings:
+    """SB3 SAC with the paper's table (ALGORITHM.md 4.3 and the project-default table): twin Q, no V
+    network, one gradient step per 10 env steps instead of spinup's ceil(T/10) steps at episode end."""
+
+    gamma: float = 0.99
+    batch_size: int = 1000
+    buffer_size: int = 2_000_000  # capped at the run's total env steps
+    tau: float = 0.005  # polyak 0.995
+    learning_starts: int = 10_000  # uniform-random actions first
+    ent_coef: float = 0.005  # fixed, not learned
+    learning_rate: float = 1e-3
+    hidden: tuple[int, ...] = (400, 300)
+    train_freq: int = 10  # env steps per gradient step
+    gradient_steps: int = 1
+
+
+@dataclass(frozen=True)
 class Preset:
     name: str
     env_id: str
@@ -79,8 +96,9 @@ class Preset:
     sample_evaluation: Sampler
     currot: CurrotSettings
     cp_drl: CPDRLSettings
-    learner: str
+    learner: str  # "ppo" or "sac"
     ppo: PPOSettings = field(default_factory=PPOSettings)
+    sac: SACSettings = field(default_factory=SACSettings)
     epoch_steps: int = 4096
     epochs: int = 200
     eval_every: int = 5  # epochs between evaluations, starting at epoch 0
@@ -138,7 +156,52 @@ POINT_MASS = Preset(
     learner="ppo",
 )
 
-PRESETS: dict[str, Preset] = {POINT_MASS.name: POINT_MASS}
+# --- Stump Tracks (TeachMyAgent's parametric continuous stump tracks; ALGORITHM.md 4) -------------
+
+
+def stump_tracks_test_set(n: int = 100, rng: np.random.Generator | None = None) -> np.ndarray:
+    """TeachMyAgent's parametric_stumps_test_set: the 10 x 10 grid of heights {0, 1/3, ..., 3} x
+    spacings {0, 2/3, ..., 6}, the same for both settings; fixed, so the rng is unused."""
+    if n != 100:
+        raise ValueError(f"the stump-tracks test set has exactly 100 tasks, not {n}")
+    heights, spacings = np.meshgrid(np.linspace(0.0, 3.0, 10), np.linspace(0.0, 6.0, 10), indexing="ij")
+    return np.stack([heights.ravel(), spacings.ravel()], axis=1)
+
+
+def _stump_tracks(name: str, height: tuple[float, float]) -> Preset:
+    space = ContextSpace(names=("stump_height", "stump_spacing"), lower=(height[0], 0.0), upper=(height[1], 6.0))
+    epsilon = 0.05 * float(np.linalg.norm(space.extent))  # the TeachMyAgent CURROT default
+    return Preset(
+        name=name,
+        env_id="cpdrl/StumpTracks-v0",
+        context_space=space,
+        state_dim=24,
+        action_dim=4,
+        max_episode_steps=2000,
+        context_in_observation=False,
+        gamma=0.99,
+        sample_initial=space.uniform,
+        sample_target=space.uniform,
+        sample_evaluation=stump_tracks_test_set,
+        currot=CurrotSettings(
+            n_particles=500, n_update=50, delta=180.0, epsilon=epsilon, wait_until_threshold=False,
+            return_kind="undiscounted",
+        ),
+        cp_drl=CPDRLSettings(weights={"state": 100.0, "action": 20.0, "transition": 100.0, "reward": 100.0}),
+        learner="sac",
+        epoch_steps=50_000,  # the paper's epoch (the reference command runs 5e5)
+        epochs=40,
+        eval_every=1,
+        eval_episodes=100,
+        eval_deterministic=True,
+        eval_return_kind="undiscounted",
+    )
+
+
+STUMP_TRACKS_TRIVIAL = _stump_tracks("stump_tracks_trivial", (-3.0, 3.0))
+STUMP_TRACKS_INFEASIBLE = _stump_tracks("stump_tracks_infeasible", (0.0, 9.0))
+
+PRESETS: dict[str, Preset] = {p.name: p for p in (POINT_MASS, STUMP_TRACKS_TRIVIAL, STUMP_TRACKS_INFEASIBLE)}
 
 
 def get_preset(name: str) -> Preset:

@@ -1,8 +1,10 @@
-"""SB3 learner setup (ALGORITHM.md 3.3): PPO with the reference's shared 3x128 tanh actor-critic trunk.
+"""SB3 learner setup: PPO for Point Mass (ALGORITHM.md 3.3), SAC for Stump Tracks (4.3).
 
-SB3 1.3 read net_arch=[128, 128, 128] as layers shared by actor and critic; SB3 2.x no longer does, so
-the shared trunk is a features extractor shared by both, with linear policy-mean and value heads on it
-(net_arch=[]). Orthogonal init gives it gain sqrt(2), as SB3 1.3 gave its shared layers.
+PPO: SB3 1.3 read net_arch=[128, 128, 128] as layers shared by actor and critic; SB3 2.x no longer
+does, so the shared trunk is a features extractor shared by both, with linear policy-mean and value
+heads on it (net_arch=[]). Orthogonal init gives it gain sqrt(2), as SB3 1.3 gave its shared layers.
+
+SAC: SB3's twin-Q SAC without spinup's V network, the paper's table otherwise (project defaults).
 """
 from __future__ import annotations
 
@@ -10,12 +12,12 @@ from typing import Any, Sequence
 
 import gymnasium as gym
 import torch
-from stable_baselines3 import PPO
+from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
-from protocol.presets import PPOSettings
+from protocol.presets import PPOSettings, SACSettings
 
 
 class SharedTrunk(BaseFeaturesExtractor):
@@ -61,6 +63,28 @@ def make_ppo(env: gym.Env | VecEnv, settings: PPOSettings, seed: int) -> PPO:
         vf_coef=settings.vf_coef,
         max_grad_norm=settings.max_grad_norm,
         policy_kwargs=policy_kwargs(settings),
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+
+
+def make_sac(env: gym.Env | VecEnv, settings: SACSettings, seed: int, total_steps: int) -> SAC:
+    """ReLU MLPs of `hidden` sizes for the actor and both critics, a fixed entropy coefficient, and
+    one gradient step per `train_freq` env steps; the replay buffer never outgrows the run."""
+    return SAC(
+        "MlpPolicy",
+        env,
+        learning_rate=settings.learning_rate,
+        buffer_size=min(settings.buffer_size, total_steps),
+        learning_starts=settings.learning_starts,
+        batch_size=settings.batch_size,
+        tau=settings.tau,
+        gamma=settings.gamma,
+        train_freq=(settings.train_freq, "step"),
+        gradient_steps=settings.gradient_steps,
+        ent_coef=float(settings.ent_coef),
+        policy_kwargs=dict(net_arch=list(settings.hidden)),
         seed=seed,
         device="cpu",
         verbose=0,

@@ -10,15 +10,33 @@ from typing import Callable
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 import student_worker.envs  # noqa: F401  (registers the environments)
 from protocol.presets import Preset
 from student_worker.contextual import ContextSource, ContextualRecorder, EpisodeSink
 from student_worker.evaluation import EvaluationResult, evaluate_policy_on_contexts
-from student_worker.learners import make_ppo
+from student_worker.learners import make_ppo, make_sac
 
 EvaluationSink = Callable[[int, int, EvaluationResult], None]  # (epoch, env_steps, result)
+LearnerFactory = Callable[[VecEnv, Preset, int, int], BaseAlgorithm]  # (env, preset, seed, total_steps)
+
+
+def _ppo(env: VecEnv, preset: Preset, seed: int, total_steps: int) -> BaseAlgorithm:
+    return make_ppo(env, preset.ppo, seed)
+
+
+def _sac(env: VecEnv, preset: Preset, seed: int, total_steps: int) -> BaseAlgorithm:
+    # SAC collects train_freq steps at a time: any other epoch length would overrun each epoch
+    if preset.epoch_steps % preset.sac.train_freq:
+        raise ValueError(
+            f"preset {preset.name!r}: epoch_steps {preset.epoch_steps} is not a multiple of sac.train_freq {preset.sac.train_freq}"
+        )
+    return make_sac(env, preset.sac, seed, total_steps)
+
+
+LEARNERS: dict[str, LearnerFactory] = {"ppo": _ppo, "sac": _sac}
 
 
 @dataclass(frozen=True)
@@ -37,7 +55,10 @@ class StudentSeeds:
 
 
 class Student:
-    """Trains one learner for a number of epochs, evaluating every `eval_every` epochs from epoch 0."""
+    """Trains one learner for a number of epochs, evaluating every `eval_every` epochs from epoch 0.
+
+    `total_epochs` is the run's length: SAC's replay buffer is capped at total_epochs * epoch_steps.
+    """
 
     def __init__(
         self,
@@ -46,15 +67,18 @@ class Student:
         next_context: ContextSource,
         on_episode: EpisodeSink,
         on_evaluation: EvaluationSink | None = None,
+        *,
+        total_epochs: int,
     ) -> None:
-        if preset.learner != "ppo":
-            raise ValueError(f"preset {preset.name!r} asks for learner {preset.learner!r}; only 'ppo' exists yet")
+        if preset.learner not in LEARNERS:
+            raise ValueError(f"preset {preset.name!r} asks for learner {preset.learner!r}; known: {sorted(LEARNERS)}")
         self.preset = preset
         self.seeds = StudentSeeds.from_run_seed(seed)
         self.on_evaluation = on_evaluation
         recorder = ContextualRecorder(gym.make(preset.env_id), next_context, on_episode, preset.gamma)
         self.vec_env = DummyVecEnv([lambda: recorder])
-        self.model = make_ppo(self.vec_env, preset.ppo, self.seeds.learner)
+        total_steps = total_epochs * preset.epoch_steps
+        self.model = LEARNERS[preset.learner](self.vec_env, preset, self.seeds.learner, total_steps)
         self.epoch = 0
 
     def evaluate(self, epoch: int) -> EvaluationResult:

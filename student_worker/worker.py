@@ -182,7 +182,10 @@ class StudentWorker:
     def run(self, ack_timeout_s: float = 60.0) -> RunSpec:
         """Join, train the run's epochs, checkpoint at every evaluation, wait for the last acks."""
         spec = self.join()
-        self.student = Student(spec.resolved_preset(), spec.seed, self.next_context, self.on_episode, self.on_evaluation)
+        self.student = Student(
+            spec.resolved_preset(), spec.seed, self.next_context, self.on_episode, self.on_evaluation,
+            total_epochs=spec.epochs,
+        )
         self.student.train(spec.epochs)
         self.checkpoint()
         deadline = time.monotonic() + ack_timeout_s

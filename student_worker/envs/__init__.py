@@ -8,3 +8,11 @@ register(
     entry_point="student_worker.envs.point_mass:PointMassEnv",
     max_episode_steps=100,
 )
+
+STUMP_TRACKS_ID = "cpdrl/StumpTracks-v0"
+
+register(
+    id=STUMP_TRACKS_ID,
+    entry_point="student_worker.envs.stump_tracks:StumpTracksEnv",
+    max_episode_steps=2000,
+)

@@ -11,7 +11,7 @@ from tests.service_helpers import cpdrl_command, read_log_records, wait_until
 pytestmark = pytest.mark.slow
 
 
-def write_job(tmp_path, epochs: int) -> str:
+def write_job(tmp_path, epochs: int) -> tuple[str, str]:
     namespace = f"launch{os.getpid()}{int(time.time() * 1000) % 100000}"
     path = tmp_path / "job.toml"
     path.write_text(f"""
@@ -31,23 +31,24 @@ n_epochs = 2
 eval_every = 1
 eval_episodes = 5
 """)
-    return str(path)
+    return str(path), namespace
 
 
-def worker_pids(run_id: str) -> list[int]:
-    found = subprocess.run(["pgrep", "-f", f"cpdrl worker --run {run_id}"], capture_output=True, text=True)
+def worker_pids(run_id: str, namespace: str) -> list[int]:
+    pattern = f"cpdrl worker --run {run_id} --preset point_mass --namespace {namespace}"
+    found = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True)
     return [int(pid) for pid in found.stdout.split()]
 
 
 def test_run_replaces_a_killed_worker_and_finishes(tmp_path):
-    job = write_job(tmp_path, epochs=4)
+    job, namespace = write_job(tmp_path, epochs=4)
     log = open(tmp_path / "launcher.log", "w")
     launcher = subprocess.Popen(cpdrl_command("run", job, "--lease-ms", "2000"), stdout=log, stderr=subprocess.STDOUT)
     run_id = "point_mass-currot-s1"
     trace = tmp_path / "runs" / run_id / "trace.csv"
     try:
         wait_until(lambda: trace.exists() and len(trace.read_text().splitlines()) > 15, 120, "episodes")
-        (pid,) = worker_pids(run_id)
+        (pid,) = worker_pids(run_id, namespace)
         os.kill(pid, signal.SIGKILL)
         assert launcher.wait(timeout=300) == 0
     finally:
@@ -63,7 +64,7 @@ def test_run_replaces_a_killed_worker_and_finishes(tmp_path):
 
 
 def test_ctrl_c_stops_every_process_and_keeps_the_checkpoint(tmp_path):
-    job = write_job(tmp_path, epochs=50)
+    job, namespace = write_job(tmp_path, epochs=50)
     launcher = subprocess.Popen(
         cpdrl_command("run", job), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True
     )
@@ -76,7 +77,7 @@ def test_ctrl_c_stops_every_process_and_keeps_the_checkpoint(tmp_path):
     finally:
         if launcher.poll() is None:
             os.killpg(launcher.pid, signal.SIGKILL)
-    assert worker_pids(run_id) == []
+    assert worker_pids(run_id, namespace) == []
     teachers = subprocess.run(["pgrep", "-f", f"teacher --job-json {tmp_path}"], capture_output=True, text=True)
     assert teachers.stdout.strip() == ""
     assert (tmp_path / "runs" / run_id / "checkpoints" / "teacher.pt").exists()

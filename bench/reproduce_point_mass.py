@@ -1,0 +1,333 @@
+"""Point Mass reproduction report: reads the run records in results/point_mass/ and writes
+docs/RESULTS.md and its figures in docs/figures/.
+
+    python bench/reproduce_point_mass.py [--results results/point_mass] [--out docs]
+
+The records come from `cpdrl sweep configs/point_mass_paper.toml ...` (see the README); this script
+only reads them, so the figures and the table can be redone from a fresh clone.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import gzip
+import io
+import json
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy import stats  # noqa: E402
+
+EPOCH_STEPS = 4096
+FINAL_EPOCH = 195
+LATE_EPOCHS = (150, 195)
+RETURN_MARK = 5.0
+TARGET_POS, TARGET_WIDTH = 3.0, 0.5
+PAPER = {  # ALGORITHM.md section 5 / the paper's Experiments section: mean ± 95 % CI at epoch 195, 10 seeds
+    "cp_drl": "6.17 ± 0.08",
+    "currot": "5.6 ± 0.34",
+    "random": "(plot only)",
+    "default": "(plot only)",
+}
+METHOD_ORDER = ("cp_drl", "currot", "random", "default")
+
+
+def read_csv_text(text: str) -> dict[str, np.ndarray]:
+    rows = list(csv.DictReader(io.StringIO(text)))
+    columns: dict[str, np.ndarray] = {}
+    for name in rows[0] if rows else []:
+        try:
+            columns[name] = np.array([_number(r[name]) for r in rows])
+        except ValueError:
+            continue
+    return columns
+
+
+def _number(text: str) -> float:
+    if text in ("True", "False"):
+        return float(text == "True")
+    return float(text) if text else float("nan")
+
+
+def read_table(path: Path) -> dict[str, np.ndarray]:
+    if path.with_suffix(path.suffix + ".gz").exists():
+        return read_csv_text(gzip.open(path.with_suffix(path.suffix + ".gz"), "rt").read())
+    return read_csv_text(path.read_text()) if path.exists() else {}
+
+
+@dataclass
+class Run:
+    run_id: str
+    method: str
+    seed: int
+    config: dict
+    record: dict
+    evaluations: dict[str, np.ndarray]
+    metrics: dict[str, np.ndarray]
+    trace: dict[str, np.ndarray]
+    particles: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def returns_at(self, epochs: np.ndarray) -> np.ndarray:
+        lookup = dict(zip(self.evaluations["epoch"].astype(int), self.evaluations["return"]))
+        return np.array([lookup.get(int(e), np.nan) for e in epochs])
+
+    @property
+    def trace_epochs(self) -> np.ndarray:
+        return (np.cumsum(self.trace["length"]) - self.trace["length"]) // EPOCH_STEPS
+
+    def threshold_epoch(self) -> float:
+        m = self.metrics
+        if "curriculum/threshold_reached" not in m:
+            return float("nan")
+        opened = np.flatnonzero(m["curriculum/threshold_reached"] > 0)
+        return float(m["env_steps"][opened[0]] // EPOCH_STEPS) if opened.size else float("nan")
+
+    def first_epoch_reaching(self, value: float) -> float:
+        hit = np.flatnonzero(self.evaluations["return"] >= value)
+        return float(self.evaluations["epoch"][hit[0]]) if hit.size else float("nan")
+
+
+def load_runs(results: Path) -> list[Run]:
+    runs = []
+    for record_file in sorted(results.glob("*/record.json")):
+        d = record_file.parent
+        config = json.loads((d / "config.json").read_text())["config"]
+        runs.append(Run(
+            d.name, config["method"], int(config["seed"]), config, json.loads(record_file.read_text()),
+            read_table(d / "evaluations.csv"), read_table(d / "metrics.csv"), read_table(d / "trace.csv"),
+            read_table(d / "particles.csv"),
+        ))
+    return runs
+
+
+def by_method(runs: list[Run]) -> dict[str, list[Run]]:
+    groups: dict[str, list[Run]] = {}
+    for run in runs:
+        groups.setdefault(run.method, []).append(run)
+    return {m: sorted(groups[m], key=lambda r: r.seed) for m in METHOD_ORDER if m in groups}
+
+
+def t_interval(values: np.ndarray) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % t-interval over seeds (nan half-width with one seed)."""
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return float("nan"), float("nan")
+    if values.size == 1:
+        return float(values[0]), float("nan")
+    half = stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / np.sqrt(values.size)
+    return float(values.mean()), float(half)
+
+
+def fmt(mean: float, half: float, digits: int = 2) -> str:
+    if not np.isfinite(mean):
+        return "–"
+    return f"{mean:.{digits}f}" + (f" ± {half:.{digits}f}" if np.isfinite(half) else "")
+
+
+def commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def caption(figure: str) -> str:
+    return f"`python bench/reproduce_point_mass.py` at commit {commit()}, from the records in results/point_mass/"
+
+
+# --- figures -------------------------------------------------------------------------------------
+
+
+def plot_returns(groups: dict[str, list[Run]], path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    epochs = np.arange(0, FINAL_EPOCH + 1, 5)
+    for method, runs in groups.items():
+        curves = np.stack([r.returns_at(epochs) for r in runs])
+        stats_ = [t_interval(curves[:, i]) for i in range(len(epochs))]
+        mean = np.array([s[0] for s in stats_])
+        half = np.nan_to_num(np.array([s[1] for s in stats_]))
+        ax.plot(epochs, mean, label=f"{method} ({len(runs)} seeds)")
+        ax.fill_between(epochs, mean - half, mean + half, alpha=0.2)
+    ax.set(xlabel="epoch (4096 env steps)", ylabel="cum. disc. return (γ = 0.95), 100 target contexts")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def distances_by_epoch(run: Run) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per epoch: median | |gate_pos| - 3 | and median |gate_width - 0.5| of the contexts dealt."""
+    epochs = run.trace_epochs
+    pos = np.abs(np.abs(run.trace["gate_pos"]) - TARGET_POS)
+    width = np.abs(run.trace["gate_width"] - TARGET_WIDTH)
+    grid = np.arange(int(epochs.max()) + 1) if epochs.size else np.zeros(0, int)
+    med = lambda v: np.array([np.median(v[epochs == e]) if np.any(epochs == e) else np.nan for e in grid])  # noqa: E731
+    return grid, med(pos), med(width)
+
+
+def plot_distances(groups: dict[str, list[Run]], path: Path) -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    for method, runs in groups.items():
+        per_run = [distances_by_epoch(r) for r in runs]
+        length = min(len(g) for g, _, _ in per_run)
+        for ax, index, label in ((axes[0], 1, "gate position"), (axes[1], 2, "gate width")):
+            values = np.stack([p[index][:length] for p in per_run])
+            mean = np.nanmean(values, axis=0)
+            ax.plot(np.arange(length), mean, label=method)
+            ax.set(xlabel="epoch", ylabel=f"median distance to target {label}")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.set_yscale("log")
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_particles(groups: dict[str, list[Run]], path: Path) -> None:
+    shown = [(m, runs[0]) for m, runs in groups.items() if runs[0].particles]
+    if not shown:
+        return
+    updates = np.unique(shown[0][1].particles["update"])
+    picks = updates[np.linspace(0, len(updates) - 1, min(4, len(updates))).astype(int)]
+    fig, axes = plt.subplots(len(shown), len(picks), figsize=(3.2 * len(picks), 3 * len(shown)), squeeze=False)
+    for row, (method, run) in enumerate(shown):
+        p = run.particles
+        for col, update in enumerate(picks):
+            ax = axes[row][col]
+            at = p["update"] == update
+            epoch = int(p["episodes"][at][0]) if at.any() else 0
+            ax.scatter(p["gate_pos"][at], p["gate_width"][at], s=6, alpha=0.6)
+            ax.scatter([-TARGET_POS, TARGET_POS], [TARGET_WIDTH] * 2, marker="*", s=120, c="red", label="target")
+            ax.set(xlim=(-4.2, 4.2), ylim=(0.3, 8.2), title=f"{method} s{run.seed}, update {int(update)} ({epoch} episodes)")
+            ax.title.set_fontsize(8)
+    for ax in axes[-1]:
+        ax.set_xlabel("gate position")
+    for row in axes:
+        row[0].set_ylabel("gate width")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# --- the page ------------------------------------------------------------------------------------
+
+
+def summary_table(groups: dict[str, list[Run]]) -> list[str]:
+    lines = [
+        "| method | seeds | return at epoch 195 | mean over epochs 150–195 | paper, epoch 195 | first epoch ≥ 5 (median; never) | wall time per run |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    late = np.arange(LATE_EPOCHS[0], LATE_EPOCHS[1] + 1, 5)
+    for method, runs in groups.items():
+        final = np.array([r.returns_at(np.array([FINAL_EPOCH]))[0] for r in runs])
+        late_means = np.array([np.nanmean(r.returns_at(late)) for r in runs])
+        firsts = np.array([r.first_epoch_reaching(RETURN_MARK) for r in runs])
+        reached = firsts[np.isfinite(firsts)]
+        first = f"{np.median(reached):.0f}; {int(np.sum(~np.isfinite(firsts)))}" if reached.size else f"–; {len(runs)}"
+        wall = np.mean([r.record["wall_time_s"] for r in runs]) / 60
+        lines.append(
+            f"| {method} | {len(runs)} | {fmt(*t_interval(final))} | {fmt(*t_interval(late_means))} | {PAPER[method]} "
+            f"| {first} | {wall:.1f} min |"
+        )
+    return lines
+
+
+def welch(groups: dict[str, list[Run]]) -> list[str]:
+    if "cp_drl" not in groups or "currot" not in groups:
+        return ["(Welch test: needs both cp_drl and currot records.)"]
+    late = np.arange(LATE_EPOCHS[0], LATE_EPOCHS[1] + 1, 5)
+    lines = []
+    for label, metric in (
+        ("return at epoch 195", lambda r: r.returns_at(np.array([FINAL_EPOCH]))[0]),
+        ("mean over epochs 150–195", lambda r: np.nanmean(r.returns_at(late))),
+    ):
+        a = np.array([metric(r) for r in groups["cp_drl"]])
+        b = np.array([metric(r) for r in groups["currot"]])
+        a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+        if a.size < 2 or b.size < 2:
+            lines.append(f"- {label}: too few seeds for a Welch test.")
+            continue
+        t, p = stats.ttest_ind(a, b, equal_var=False)
+        lines.append(f"- {label}: CP-DRL − CURROT = {a.mean() - b.mean():+.2f}, Welch t = {t:.2f}, p = {p:.3f} ({a.size} vs {b.size} seeds)")
+    return lines
+
+
+def per_run_table(runs: list[Run]) -> list[str]:
+    lines = [
+        "| run | min_ret | threshold gate opened (epoch) | mean CM bonus: first 10 / last 10 updates / all | return at 195 |",
+        "|---|---|---|---|---|",
+    ]
+    for run in sorted(runs, key=lambda r: (METHOD_ORDER.index(r.method), r.seed)):
+        m = run.metrics
+        min_ret = f"{m['curriculum/min_ret'][0]:.2f}" if "curriculum/min_ret" in m else "–"
+        cm = m.get("cp_drl/causal_misalignment")
+        bonus = f"{np.mean(cm[:10]):.2f} / {np.mean(cm[-10:]):.2f} / {np.mean(cm):.2f}" if cm is not None else "–"
+        gate = run.threshold_epoch()
+        final = run.returns_at(np.array([FINAL_EPOCH]))[0]
+        lines.append(f"| {run.run_id} | {min_ret} | {'–' if not np.isfinite(gate) else int(gate)} | {bonus} | {fmt(final, np.nan)} |")
+    return lines
+
+
+def write_page(runs: list[Run], out: Path) -> Path:
+    figures = out / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    groups = by_method(runs)
+    plot_returns(groups, figures / "pm_returns.png")
+    plot_distances(groups, figures / "pm_context_distance.png")
+    plot_particles(groups, figures / "pm_particles.png")
+    machine = runs[0].record.get("machine", {}) if runs else {}
+    page = [
+        "# Point Mass: our implementation against the paper",
+        "",
+        f"Generated by `python bench/reproduce_point_mass.py` at commit {commit()} from the {len(runs)} run records in",
+        "`results/point_mass/` (made by `cpdrl sweep configs/point_mass_paper.toml --methods cp_drl,currot --seeds 1-10`",
+        "and `... --methods random,default --seeds 1-3`; each record names the commit that trained it). The paper's",
+        "protocol: 200 epochs of 4096 steps, evaluation every 5 epochs on 100 fresh target contexts with the stochastic",
+        "policy, mean discounted return (γ = 0.95); intervals are 95 % t-intervals over seeds.",
+        f"Machine: {machine.get('processor') or 'x86_64'}, 2 cores, Python {machine.get('python', '?')}; two runs side by side.",
+        "",
+        "## Summary",
+        "",
+        *summary_table(groups),
+        "",
+        *welch(groups),
+        "",
+        "## Figures",
+        "",
+        f"![evaluation return](figures/pm_returns.png)\n\n*(a) Evaluation return over epochs, mean and 95 % band over seeds. {caption('a')}.*",
+        "",
+        f"![context distance](figures/pm_context_distance.png)\n\n*(b, c) Median distance of the dealt contexts to the target gate position (| |pos| − 3 |) and width (|w − 0.5|), per epoch, mean over seeds. {caption('b')}.*",
+        "",
+        f"![particles](figures/pm_particles.png)\n\n*(d) The particle set of seed 1 at four updates, target gates marked. {caption('d')}.*",
+        "",
+        "## Per run",
+        "",
+        *per_run_table(runs),
+        "",
+    ]
+    path = out / "RESULTS.md"
+    path.write_text("\n".join(page))
+    return path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--results", default="results/point_mass")
+    parser.add_argument("--out", default="docs")
+    args = parser.parse_args()
+    runs = load_runs(Path(args.results))
+    if not runs:
+        raise SystemExit(f"no run records in {args.results}: run the sweep first (see the README)")
+    print(f"wrote {write_page(runs, Path(args.out))} from {len(runs)} runs")
+
+
+if __name__ == "__main__":
+    main()
