@@ -8,7 +8,10 @@ order in-process, service, in-process, service, ... What is timed is the trainin
   in-process: the `run_in_process` call, in its own process;
   service:    from the worker's "joined run" log line to the mtime of its final model.zip, which it
               writes right after its last epoch (the checkpoints it writes are service costs, kept in).
-Both windows hold the Student's construction, the epoch-0 evaluation and the training epochs.
+Both windows hold the first Student's construction (about 1 s of lazy imports, the same code on both
+sides), the epoch-0 evaluation and the training epochs; `ratio_training` takes out of both windows the
+construction time measured in a separate fresh process. CPU seconds are reported too: they are less
+disturbed by other work on the machine than wall time.
 """
 from __future__ import annotations
 
@@ -17,6 +20,7 @@ import csv
 import datetime
 import json
 import os
+import resource
 import signal
 import socket
 import subprocess
@@ -31,9 +35,9 @@ import numpy as np
 from protocol.presets import POINT_MASS
 from teacher_cost import machine, summary, write
 
-EPOCHS = 4
+EPOCHS = 8
 JOB = {"methods": ["cp_drl"], "seeds": [1], "window": 2, "workers": 1,
-       "evaluation": {"eval_every": 5, "eval_episodes": 10}}  # full PPO settings; one small evaluation
+       "evaluation": {"eval_every": 1000, "eval_episodes": 10}}  # full PPO settings; one small evaluation
 TARGET, GOAL = 0.95, 0.97
 
 
@@ -68,6 +72,17 @@ def log_time(line: str) -> float:
     return datetime.datetime.strptime(line[:23], "%Y-%m-%d %H:%M:%S,%f").timestamp()
 
 
+def process_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a live process, from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def stop(process: subprocess.Popen) -> None:
     if process.poll() is None:
         process.send_signal(signal.SIGTERM)
@@ -83,7 +98,10 @@ def stop(process: subprocess.Popen) -> None:
 
 def run_service(cpus: str, epochs: int, tmp: Path) -> dict[str, Any]:
     """A teacher, then (once it serves) one worker; both `cpdrl` processes under `taskset -c cpus`."""
+    from cpdrl.config import JobConfig
+
     job = job_config(tmp, epochs)
+    spec = JobConfig.from_dict(job).runs()[0]
     job_file, endpoint = tmp / "job.json", free_endpoint()
     job_file.write_text(json.dumps(job))
     teacher_log, worker_log = tmp / "teacher.log", tmp / "worker.log"
@@ -92,10 +110,7 @@ def run_service(cpus: str, epochs: int, tmp: Path) -> dict[str, Any]:
                                    stdout=tlog, stderr=subprocess.STDOUT)
         try:
             wait_for_line(teacher_log, "teacher serving", teacher)
-            from cpdrl.config import JobConfig
-
-            spec = JobConfig.from_dict(job).runs()[0]
-            started = time.time()
+            teacher_cpu, worker_cpu = process_cpu_s(teacher.pid), children_cpu_s()
             worker = subprocess.Popen(
                 cpdrl(cpus, "worker", "--run", spec.run_id, "--preset", spec.preset, "--namespace", job["namespace"],
                       "--connect", endpoint, "--out", job["out"]),
@@ -103,41 +118,67 @@ def run_service(cpus: str, epochs: int, tmp: Path) -> dict[str, Any]:
             )
             if worker.wait(timeout=1800) != 0:
                 raise RuntimeError(f"worker exited with {worker.returncode}: {worker_log.read_text()[-2000:]}")
-            ended = time.time()
+            teacher_cpu, worker_cpu = process_cpu_s(teacher.pid) - teacher_cpu, children_cpu_s() - worker_cpu
         finally:
             stop(teacher)
     joined = log_time(wait_for_line(worker_log, "joined run", worker))
-    trained = (Path(job["out"]) / spec.run_id / "student" / "model.zip").stat().st_mtime
-    with open(Path(job["out"]) / spec.run_id / "metrics.csv", newline="") as f:
+    run_dir = Path(job["out"]) / spec.run_id
+    with open(run_dir / "metrics.csv", newline="") as f:
         hashes = [row["state_hash"] for row in csv.DictReader(f)]
-    return {"train_s": trained - joined, "worker_process_s": ended - started, "state_hashes": hashes}
+    return {
+        "train_s": (run_dir / "student" / "model.zip").stat().st_mtime - joined,
+        "teacher_cpu_s": teacher_cpu,  # while the worker lived: curriculum and service work
+        "worker_process_cpu_s": worker_cpu,  # the whole worker process, start-up included
+        "state_hashes": hashes,
+    }
 
 
 def run_inprocess(cpus: str, epochs: int, tmp: Path) -> dict[str, Any]:
-    """This script's `inprocess` command in a fresh process under `taskset -c cpus`."""
-    job_file, result = tmp / "job.json", tmp / "inprocess.json"
+    """This script's `inprocess` command in a fresh process under `taskset -c cpus`, then `construction`."""
+    job_file, result, probe = tmp / "job.json", tmp / "inprocess.json", tmp / "construction.json"
     job_file.write_text(json.dumps(job_config(tmp, epochs)))
-    command = ["taskset", "-c", cpus, sys.executable, __file__, "inprocess", str(job_file), str(result)]
-    started = time.time()
-    subprocess.run(command, check=True)
-    return {**json.loads(result.read_text()), "process_s": time.time() - started}
+    before = children_cpu_s()
+    subprocess.run(["taskset", "-c", cpus, sys.executable, __file__, "inprocess", str(job_file), str(result)], check=True)
+    process_cpu = children_cpu_s() - before
+    subprocess.run(["taskset", "-c", cpus, sys.executable, __file__, "construction", str(job_file), str(probe)], check=True)
+    return {**json.loads(result.read_text()), **json.loads(probe.read_text()), "process_cpu_s": process_cpu}
 
 
 def inprocess_command(job_file: str, result_file: str) -> None:
-    """One timed `run_in_process` of the job's single run; the timing and update hashes go to result_file."""
+    """One timed `run_in_process` of the job's single run."""
     from cpdrl.config import JobConfig
     from cpdrl.inprocess import run_in_process
 
     spec = JobConfig.from_dict(json.loads(Path(job_file).read_text())).runs()[0]
-    start = time.perf_counter()
+    cpu, start = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
     record, _, student = run_in_process(
         spec.resolved_preset(), spec.method, spec.seed, spec.epochs, window=spec.window, curriculum_options=spec.curriculum
     )
-    train_s = time.perf_counter() - start
+    train_s, after = time.perf_counter() - start, resource.getrusage(resource.RUSAGE_SELF)
     Path(result_file).write_text(json.dumps({
-        "train_s": train_s, "env_steps": int(student.model.num_timesteps),
+        "train_s": train_s, "train_cpu_s": after.ru_utime + after.ru_stime - cpu.ru_utime - cpu.ru_stime,
+        "env_steps": int(student.model.num_timesteps), "episodes": len(record.episodes),
         "state_hashes": [row["state_hash"] for row in record.updates],
     }))
+
+
+def construction_command(job_file: str, result_file: str) -> None:
+    """The first Student's construction in a fresh process (its lazy imports included), never trained.
+
+    Both training windows start with one; `ratio_training` takes this estimate out of both.
+    """
+    import torch
+
+    import cpdrl.inprocess  # noqa: F401  (the modules the in-process run has loaded by then)
+    from cpdrl.config import JobConfig
+    from student_worker.training import Student
+
+    spec = JobConfig.from_dict(json.loads(Path(job_file).read_text())).runs()[0]
+    preset = spec.resolved_preset()
+    torch.set_num_threads(1)
+    start = time.perf_counter()
+    Student(preset, spec.seed, lambda: np.zeros(preset.context_space.dim), lambda *_: None, total_epochs=spec.epochs)
+    Path(result_file).write_text(json.dumps({"construction_s": time.perf_counter() - start}))
 
 
 # -- the whole benchmark ----------------------------------------------------------------------------
@@ -153,31 +194,39 @@ def compare(cpus: str, repeats: int, epochs: int, env_steps: int) -> dict[str, A
             result["steps_per_s"] = env_steps / result["train_s"]
             runs[side].append(result)
             print(f"  cpus {cpus} {side:9s} {result['train_s']:6.2f} s  {result['steps_per_s']:6.0f} steps/s", flush=True)
+    pairs = list(zip(runs["inprocess"], runs["service"]))
     speed = {side: [r["steps_per_s"] for r in rs] for side, rs in runs.items()}
-    pair_ratios = [s / i for i, s in zip(speed["inprocess"], speed["service"])]
     reference = runs["inprocess"][0]["state_hashes"]
     return {
         "cpus": cpus, "runs": runs,
         "steps_per_s": {side: summary(values) for side, values in speed.items()},
-        "ratio_per_pair": pair_ratios, "ratio": summary(pair_ratios),
+        "ratio_per_pair": [i["train_s"] / s["train_s"] for i, s in pairs],
+        "ratio": summary([i["train_s"] / s["train_s"] for i, s in pairs]),
         "ratio_of_medians": float(np.median(speed["service"]) / np.median(speed["inprocess"])),
+        "ratio_training": summary(
+            [(i["train_s"] - i["construction_s"]) / (s["train_s"] - i["construction_s"]) for i, s in pairs]
+        ),
+        "cpu_ratio_whole_processes": summary(
+            [i["process_cpu_s"] / (s["worker_process_cpu_s"] + s["teacher_cpu_s"]) for i, s in pairs]
+        ),
         "same_curriculum_states": all(r["state_hashes"] == reference for rs in runs.values() for r in rs),
     }
 
 
 def main() -> None:
-    if len(sys.argv) > 1 and sys.argv[1] == "inprocess":
-        inprocess_command(*sys.argv[2:4])
+    commands = {"inprocess": inprocess_command, "construction": construction_command}
+    if len(sys.argv) > 1 and sys.argv[1] in commands:
+        commands[sys.argv[1]](*sys.argv[2:4])
         return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3, help="pairs (in-process, service) per setting")
+    parser.add_argument("--repeats", type=int, default=4, help="pairs (in-process, service) per setting")
     parser.add_argument("--epochs", type=int, default=EPOCHS, help="PPO epochs (rollouts of 4096 steps) per run")
+    parser.add_argument("--out", default="overhead.json", help="file name under bench/results/")
     args = parser.parse_args()
     info = machine()
     env_steps = args.epochs * POINT_MASS.ppo.n_steps  # SB3 collects exactly n_steps per epoch
-    all_cpus = f"0-{os.cpu_count() - 1}"
     settings = {"pinned": compare("0", args.repeats, args.epochs, env_steps),
-                "unpinned": compare(all_cpus, args.repeats, args.epochs, env_steps)}
+                "unpinned": compare(f"0-{os.cpu_count() - 1}", args.repeats, args.epochs, env_steps)}
     info["loadavg_after"] = os.getloadavg()
     pinned = settings["pinned"]["ratio"]["median"]
     result = {
@@ -186,7 +235,7 @@ def main() -> None:
         "met": {"pinned_ge_0.95": pinned >= TARGET, "pinned_ge_0.97": pinned >= GOAL}, **settings,
     }
     print(json.dumps({"met": result["met"], **{k: v["ratio"] for k, v in settings.items()}}, indent=2))
-    print("wrote", write("overhead.json", result))
+    print("wrote", write(args.out, result))
 
 
 if __name__ == "__main__":

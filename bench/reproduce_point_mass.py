@@ -184,7 +184,7 @@ def plot_distances(groups: dict[str, list[Run]], path: Path) -> None:
             ax.set(xlabel="epoch", ylabel=f"median distance to target {label}")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.set_yscale("log")
+        ax.set_yscale("symlog", linthresh=1e-3)
     axes[0].legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)

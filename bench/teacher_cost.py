@@ -40,12 +40,13 @@ TARGETS = {"point_mass_episode_ms": 5.0, "point_mass_episode_goal_ms": 2.0, "cur
 # -- shared with bench/overhead.py ------------------------------------------------------------------
 
 
+def _output(*command: str) -> str:
+    return subprocess.run(command, capture_output=True, text=True, cwd=Path(__file__).parent).stdout
+
+
 def machine() -> dict[str, Any]:
-    """Where and when this ran: cores, CPU model, affinity, load, versions."""
-    model = next(
-        (line.split(":", 1)[1].strip() for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines()
-         if line.startswith("Model name")), "unknown",
-    )
+    """Where, when and on what code this ran: cores, CPU model, affinity, load, versions, git state."""
+    model = next((line.split(":", 1)[1].strip() for line in _output("lscpu").splitlines() if line.startswith("Model name")), "")
     return {
         "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "nproc": os.cpu_count(),
@@ -56,6 +57,8 @@ def machine() -> dict[str, Any]:
         "torch": torch.__version__,
         "numpy": np.__version__,
         "command": " ".join([os.path.basename(sys.executable), *sys.argv]),
+        "git_head": _output("git", "rev-parse", "--short", "HEAD").strip(),
+        "git_changed": _output("git", "status", "--porcelain", "--untracked-files=no").splitlines(),
     }
 
 

@@ -56,7 +56,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_teacher(args: argparse.Namespace) -> int:
     from cpdrl.processes import serve_teacher
 
-    if args.job_json:
+    if args.resume:
+        job_file = Path(args.resume) / "job.json"
+        if not job_file.exists():
+            raise SystemExit(f"--resume {args.resume}: no job.json there (give the job's out directory)")
+        job = JobConfig.from_dict(json.loads(job_file.read_text()))
+    elif args.job_json:
         job = JobConfig.from_dict(json.loads(Path(args.job_json).read_text()))
     else:
         job = load_job(args.config, _job_overrides(args))
@@ -64,7 +69,9 @@ def cmd_teacher(args: argparse.Namespace) -> int:
     unknown = set(args.only or []) - {spec.run_id for spec in job.runs()}
     if unknown:
         raise SystemExit(f"--only: no such run in the job: {sorted(unknown)}")
-    serve_teacher(job, specs, args.listen or [], args.connect, args.zenoh_config, lease_ms=args.lease_ms)
+    serve_teacher(
+        job, specs, args.listen or [], args.connect, args.zenoh_config, lease_ms=args.lease_ms, resume=bool(args.resume)
+    )
     return 0
 
 
@@ -128,6 +135,7 @@ def parser() -> argparse.ArgumentParser:
     teacher.add_argument("--connect", action="append", help="a router to connect to (with a client config)")
     teacher.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/zenoh/); multicast stays off")
     teacher.add_argument("--only", action="append", help="host only this run of the job (repeatable)")
+    teacher.add_argument("--resume", metavar="OUT_DIR", help="continue every run of the job in OUT_DIR from its checkpoint and episode log")
     teacher.add_argument("--job-json", help=argparse.SUPPRESS)
     teacher.set_defaults(func=cmd_teacher)
 

@@ -48,8 +48,10 @@ class JobConfig:
     """Named switches per method, e.g. [curriculum.cp_drl] alignment = "reference"."""
     ppo: dict[str, Any] = field(default_factory=dict)
     """PPO overrides (protocol.presets.PPOSettings fields), e.g. shared_trunk = false."""
+    sac: dict[str, Any] = field(default_factory=dict)
+    """SAC overrides (protocol.presets.SACSettings fields), e.g. learning_starts = 1000."""
     evaluation: dict[str, Any] = field(default_factory=dict)
-    """Evaluation overrides: eval_every, eval_episodes, eval_deterministic."""
+    """Evaluation overrides: eval_every, eval_episodes, eval_deterministic; epoch_steps (SAC presets)."""
     network: NetworkConfig = field(default_factory=NetworkConfig)
 
     def __post_init__(self) -> None:
@@ -70,7 +72,7 @@ class JobConfig:
             RunSpec(
                 run_id=f"{self.preset}-{method}-s{seed}", preset=self.preset, method=method, seed=seed,
                 epochs=self.epochs, window=self.window, curriculum=dict(self.curriculum.get(method, {})),
-                ppo=dict(self.ppo), overrides=dict(self.evaluation),
+                ppo=dict(self.ppo), sac=dict(self.sac), overrides=dict(self.evaluation),
             )
             for seed in self.seeds  # seed-major: a sweep cut short still has every method at its first seeds
             for method in self.methods

@@ -23,9 +23,10 @@ def _stop_on_signals() -> threading.Event:
 
 def serve_teacher(
     job: JobConfig, specs: list[RunSpec], listen: list[str], connect: list[str] | None = None,
-    config_file: str | None = None, lease_ms: int | None = None,
+    config_file: str | None = None, lease_ms: int | None = None, resume: bool = False,
 ) -> None:
-    """Run until SIGINT/SIGTERM; every run's state is checkpointed on the way out."""
+    """Run until SIGINT/SIGTERM; every run's state is checkpointed on the way out. With `resume`, each
+    run continues from its checkpoint and episode log in the job's out directory."""
     from teacher_service.service import TeacherService
 
     torch.set_num_threads(1)
@@ -37,8 +38,9 @@ def serve_teacher(
     stop = _stop_on_signals()
     out = Path(job.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "job.json").write_text(json.dumps(job.to_dict(), indent=2, sort_keys=True))
-    service = TeacherService(specs, job.namespace, out, session)
+    if not resume:
+        (out / "job.json").write_text(json.dumps(job.to_dict(), indent=2, sort_keys=True))
+    service = TeacherService(specs, job.namespace, out, session, resume=resume)
     logging.getLogger("cpdrl.teacher").info("teacher serving %d runs on %s", len(specs), listen or job.network.listen)
     try:
         service.serve(stop)

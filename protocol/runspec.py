@@ -1,8 +1,8 @@
 """A run's resolved configuration, as the teacher records it and hands it to the run's worker.
 
 It travels in Welcome.config as a flat map of primitives: `curriculum.<switch>` for the curriculum's
-named switches, `ppo.<field>` and `preset.<field>` for learner and protocol overrides (tiny budgets in
-tests, the paper's values by default).
+named switches, `ppo.<field>` / `sac.<field>` and `preset.<field>` for learner and protocol overrides
+(tiny budgets in tests, the paper's values by default).
 """
 from __future__ import annotations
 
@@ -10,10 +10,11 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 from protocol.keys import check_name
-from protocol.presets import PPOSettings, Preset, get_preset
+from protocol.presets import PPOSettings, Preset, SACSettings, get_preset
 
 Primitive = str | int | float | bool
-PRESET_OVERRIDABLE = {"eval_every", "eval_episodes", "eval_deterministic"}
+PRESET_OVERRIDABLE = {"eval_every", "eval_episodes", "eval_deterministic", "epoch_steps"}  # epoch_steps: SAC only
+GROUPS = ("curriculum", "ppo", "sac", "overrides")
 
 
 @dataclass(frozen=True)
@@ -26,6 +27,7 @@ class RunSpec:
     window: int = 2  # the credit window W
     curriculum: dict[str, Primitive] = field(default_factory=dict)
     ppo: dict[str, Primitive] = field(default_factory=dict)
+    sac: dict[str, Primitive] = field(default_factory=dict)
     overrides: dict[str, Primitive] = field(default_factory=dict)  # Preset fields in PRESET_OVERRIDABLE
 
     def __post_init__(self) -> None:
@@ -34,25 +36,29 @@ class RunSpec:
         for name, value in (("seed", self.seed), ("epochs", self.epochs), ("window", self.window)):
             if type(value) is not int or value < (0 if name == "seed" else 1):
                 raise ValueError(f"run {self.run_id}: {name} must be a {'non-negative' if name == 'seed' else 'positive'} int, not {value!r}")
-        ppo_fields = {f.name for f in fields(PPOSettings)} - {"trunk"}
-        for key in self.ppo:
-            if key not in ppo_fields:
-                raise ValueError(f"run {self.run_id}: ppo.{key} is not a PPO setting; known: {sorted(ppo_fields)}")
+        for group, settings in (("ppo", PPOSettings), ("sac", SACSettings)):
+            known = {f.name for f in fields(settings)} - {"trunk", "hidden"}
+            for key in getattr(self, group):
+                if key not in known:
+                    raise ValueError(f"run {self.run_id}: {group}.{key} is not a setting; known: {sorted(known)}")
         for key in self.overrides:
             if key not in PRESET_OVERRIDABLE:
                 raise ValueError(f"run {self.run_id}: preset.{key} cannot be overridden; allowed: {sorted(PRESET_OVERRIDABLE)}")
 
     def resolved_preset(self) -> Preset:
-        """The preset with this run's learner and protocol overrides; an epoch is one PPO rollout."""
+        """The preset with this run's learner and protocol overrides; a PPO epoch is one rollout."""
         base = get_preset(self.preset)
-        ppo = replace(base.ppo, **self.ppo)
-        return replace(base, ppo=ppo, epoch_steps=ppo.n_steps, **self.overrides)
+        ppo, sac = replace(base.ppo, **self.ppo), replace(base.sac, **self.sac)
+        overrides = dict(self.overrides)
+        if base.learner == "ppo":
+            if overrides.pop("epoch_steps", ppo.n_steps) != ppo.n_steps:
+                raise ValueError(f"run {self.run_id}: a PPO epoch is one rollout; set ppo.n_steps, not preset.epoch_steps")
+            overrides["epoch_steps"] = ppo.n_steps
+        return replace(base, ppo=ppo, sac=sac, **overrides)
 
     def to_config(self) -> dict[str, Primitive]:
-        flat: dict[str, Primitive] = {
-            k: v for k, v in asdict(self).items() if k not in ("curriculum", "ppo", "overrides")
-        }
-        for group in ("curriculum", "ppo", "overrides"):
+        flat: dict[str, Primitive] = {k: v for k, v in asdict(self).items() if k not in GROUPS}
+        for group in GROUPS:
             prefix = "preset" if group == "overrides" else group
             flat.update({f"{prefix}.{k}": v for k, v in getattr(self, group).items()})
         return flat
@@ -60,11 +66,11 @@ class RunSpec:
     @classmethod
     def from_config(cls, config: dict[str, Any]) -> "RunSpec":
         """Inverse of to_config; a missing or unknown key is an error naming it."""
-        groups: dict[str, dict[str, Primitive]] = {"curriculum": {}, "ppo": {}, "overrides": {}}
+        groups: dict[str, dict[str, Primitive]] = {group: {} for group in GROUPS}
         top: dict[str, Any] = {}
         for key, value in config.items():
             prefix, _, name = key.partition(".")
-            if name and prefix in ("curriculum", "ppo", "preset"):
+            if name and prefix in ("curriculum", "ppo", "sac", "preset"):
                 groups["overrides" if prefix == "preset" else prefix][name] = value
             elif not name and key in {"run_id", "preset", "method", "seed", "epochs", "window"}:
                 top[key] = value

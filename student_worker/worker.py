@@ -23,7 +23,7 @@ import zenoh
 from protocol.codec import ProtocolError
 from protocol.episode import Episode
 from protocol.keys import RunKeys
-from protocol.messages import EpisodeMessage, EvaluationMessage, Hello, Limits, from_bytes, limits_for, to_bytes
+from protocol.messages import EpisodeMessage, EvaluationMessage, Hello, Limits, Welcome, from_bytes, limits_for, to_bytes
 from protocol.presets import get_preset
 from protocol.runspec import RunSpec
 from student_worker.evaluation import EvaluationResult
@@ -71,6 +71,8 @@ class StudentWorker:
         self.acked_total = 0
         self.foreign_contexts = 0
         self.student: Student | None = None
+        self.joined = False
+        self.teacher_lost = False
         put = self.inbox.put
         self._handles = [
             session.declare_subscriber(self.keys.contexts(self.worker_id), lambda s: put(("contexts", s.payload.to_bytes()))),
@@ -85,24 +87,33 @@ class StudentWorker:
 
     def join(self) -> RunSpec:
         """Ask the teacher for the run until it answers; a refusal other than 'busy' is final."""
-        hello = to_bytes(Hello(self.worker_id, self.keys.run_id, self.preset_name))
         deadline = time.monotonic() + self.join_timeout_s
         last_reason = "no teacher answered"
         while time.monotonic() < deadline:
-            for reply in self.zenoh.get(self.keys.hello, payload=hello, timeout=2.0):
-                if reply.ok is None:
-                    raise WorkerRefused(f"teacher refused run {self.keys.run_id}: {reply.err.payload.to_bytes().decode(errors='replace')}")
-                welcome = from_bytes(reply.ok.payload.to_bytes(), "welcome", self.limits)
-                if welcome.accepted:
-                    spec = RunSpec.from_config(welcome.config)
-                    self.seq = welcome.last_acked_seq + 1
-                    log.info("joined run %s as %s", spec.run_id, self.worker_id)
-                    return spec
-                if "live worker" not in welcome.reason:
-                    raise WorkerRefused(welcome.reason)
+            welcome = self._hello()
+            if welcome is not None and welcome.accepted:
+                spec = RunSpec.from_config(welcome.config)
+                self.seq = max(self.seq, welcome.last_acked_seq + 1)
+                self.joined = True
+                log.info("joined run %s as %s", spec.run_id, self.worker_id)
+                return spec
+            if welcome is not None:
                 last_reason = welcome.reason  # the previous worker's token may not have gone yet
             time.sleep(0.5)
         raise TimeoutError(f"could not join run {self.keys.run_id} within {self.join_timeout_s:.0f} s: {last_reason}")
+
+    def _hello(self) -> Welcome | None:
+        """One Hello; the Welcome, or None when no teacher answered. A final refusal raises."""
+        hello = to_bytes(Hello(self.worker_id, self.keys.run_id, self.preset_name))
+        for reply in self.zenoh.get(self.keys.hello, payload=hello, timeout=2.0):
+            if reply.ok is None:
+                reason = reply.err.payload.to_bytes().decode(errors="replace")
+                raise WorkerRefused(f"teacher refused run {self.keys.run_id}: {reason}")
+            welcome = from_bytes(reply.ok.payload.to_bytes(), "welcome", self.limits)
+            if not welcome.accepted and "live worker" not in welcome.reason:
+                raise WorkerRefused(welcome.reason)
+            return welcome
+        return None
 
     # -- what the Student calls ------------------------------------------------------------------
 
@@ -166,7 +177,14 @@ class StudentWorker:
                 for seq in ack.seqs.tolist():
                     if self.unacked.pop(seq, None) is not None:
                         self.acked_total += 1
-            elif kind == "teacher" and payload == zenoh.SampleKind.PUT:
+            elif kind == "teacher" and payload == zenoh.SampleKind.DELETE:
+                self.teacher_lost = True
+                log.warning("the teacher is gone; keeping %d unacknowledged episodes until it returns", len(self.unacked))
+            elif kind == "teacher" and payload == zenoh.SampleKind.PUT and self.teacher_lost:
+                self.teacher_lost = False
+                log.warning("the teacher is back: joining again and resending %d episodes", len(self.unacked))
+                if self.joined:
+                    self.join()
                 now = time.monotonic()
                 for entry in self.unacked.values():
                     self._resend(entry, now)

@@ -105,6 +105,11 @@ class RunSession:
             outcome.merge(self._apply_in_order(held, None))
         return outcome
 
+    def replay(self, message: EpisodeMessage) -> Outcome:
+        """Apply an episode from the log past the checkpoint, as it was applied before the restart."""
+        self.next_seq.setdefault(message.worker_id, message.seq)
+        return self.receive_episode(message, None)
+
     def _apply_in_order(self, message: EpisodeMessage, raw: bytes | None) -> Outcome:
         worker = message.worker_id
         dealt = self.outstanding.get(message.context_id)
@@ -208,4 +213,18 @@ class RunSession:
             "counts": dict(self.counts),
             "env_steps": self.env_steps,
         }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Back to a checkpoint; the worker must join again (its token is the teacher's only news of it)."""
+        self.curriculum.load_state_dict(state["curriculum"])
+        self.dealer.load_state_dict(state["dealer"])
+        self.next_seq = {str(k): int(v) for k, v in state["next_seq"].items()}
+        self.outstanding = {
+            int(i): DealtContext(int(i), np.asarray(c, dtype=np.float64), int(v)) for i, c, v in state["outstanding"]
+        }
+        self.completed = {int(i) for i in state["completed"]}
+        self.counts = Counter(state["counts"])
+        self.env_steps = int(state["env_steps"])
+        self.worker = None
+        self.held = {}
 

@@ -14,7 +14,7 @@ import os
 import shutil
 import struct
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import torch
 
@@ -58,6 +58,21 @@ class EpisodeLog:
         self._file.close()
 
     @staticmethod
+    def repair(path: Path) -> int:
+        """Cut a torn last record (a crash mid-append) so that appending goes on cleanly; returns the
+        number of complete records."""
+        count, end = 0, 0
+        for record in EpisodeLog.read(path):
+            count += 1
+            end += _RECORD_HEADER.size + len(record)
+        if path.exists() and path.stat().st_size > end:
+            log.warning("%s: cutting a torn last record (%d bytes)", path, path.stat().st_size - end)
+            with open(path, "r+b") as f:
+                f.truncate(end)
+                os.fsync(f.fileno())
+        return count
+
+    @staticmethod
     def read(path: Path) -> Iterator[bytes]:
         """Every complete record; a torn last record (a crash mid-append) is ignored."""
         data = path.read_bytes() if path.exists() else b""
@@ -97,6 +112,13 @@ class CsvLog:
             with open(self.path, "a", newline="") as f:
                 csv.DictWriter(f, self.fields).writerows(rows)
 
+    def keep(self, predicate: Callable[[dict[str, Any]], bool]) -> None:
+        """Keep the rows the predicate accepts; a row torn by a crash (missing fields) is dropped."""
+        kept = [row for row in self.rows if None not in row.values() and predicate(row)]
+        if len(kept) != len(self.rows):
+            self.rows = kept
+            self._rewrite()
+
     def _rewrite(self) -> None:
         with open(self.path, "w", newline="") as f:
             writer = csv.DictWriter(f, self.fields)
@@ -107,8 +129,14 @@ class CsvLog:
 class RunStore:
     """The files of one run under `root/<run_id>/`."""
 
-    def __init__(self, root: Path, run_id: str, config: dict[str, Any]) -> None:
+    def __init__(self, root: Path, run_id: str, config: dict[str, Any], resume: bool = False) -> None:
+        """A fresh run directory, or with `resume` the existing one, checked against the config hash."""
         self.dir = Path(root) / run_id
+        self.config_hash = config_hash(config)
+        self.checkpoint_path = self.dir / "checkpoints" / "teacher.pt"
+        if resume:
+            self._open(resume=True)
+            return
         if self.dir.exists():
             # A fresh start never appends to an older run's logs; the older run is kept one generation.
             previous = self.dir.with_name(run_id + ".previous")
@@ -116,11 +144,21 @@ class RunStore:
             os.replace(self.dir, previous)
             log.warning("run %s: an earlier run directory was moved to %s", run_id, previous)
         (self.dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-        self.config_hash = config_hash(config)
         atomic_write(
             self.dir / "config.json",
             json.dumps({"config": config, "config_hash": self.config_hash}, indent=2, sort_keys=True).encode(),
         )
+        self._open(resume=False)
+
+    def _open(self, resume: bool) -> None:
+        if resume:
+            recorded = json.loads((self.dir / "config.json").read_text())["config_hash"] if (self.dir / "config.json").exists() else None
+            if recorded != self.config_hash:
+                raise ValueError(
+                    f"{self.dir}: its config hash is {recorded}, this run's is {self.config_hash}: "
+                    "refusing to resume a run with a different config"
+                )
+            EpisodeLog.repair(self.dir / "episodes.log")
         self.episodes = EpisodeLog(self.dir / "episodes.log")
         self.metrics = CsvLog(self.dir / "metrics.csv")
         self.evaluations = CsvLog(self.dir / "evaluations.csv")
@@ -144,7 +182,22 @@ class RunStore:
     def save_checkpoint(self, state: dict[str, Any]) -> None:
         buffer = io.BytesIO()
         torch.save({"config_hash": self.config_hash, **state}, buffer)
-        atomic_write(self.dir / "checkpoints" / "teacher.pt", buffer.getvalue())
+        atomic_write(self.checkpoint_path, buffer.getvalue())
+
+    def load_checkpoint(self) -> dict[str, Any] | None:
+        """The latest checkpoint, refused if it was written for another config; None if there is none."""
+        if not self.checkpoint_path.exists():
+            return None
+        state = torch.load(self.checkpoint_path, weights_only=False)
+        if state.pop("config_hash") != self.config_hash:
+            raise ValueError(f"{self.checkpoint_path}: written for another config; refusing to resume from it")
+        return state
+
+    def truncate_after(self, episodes: int) -> None:
+        """Drop the CSV rows of episodes past a checkpoint: replaying the log writes them again."""
+        self.trace.keep(lambda row: int(row["episode"]) < episodes)
+        self.metrics.keep(lambda row: int(row["episodes"]) <= episodes)
+        self.particles.keep(lambda row: int(row["episodes"]) <= episodes)
 
     def _writer(self):
         if self._tensorboard is None:

@@ -21,7 +21,7 @@ from protocol.keys import NamespaceKeys, RunKeys, parse_key
 from protocol.messages import Ack, Limits, Status, from_bytes, limits_for, to_bytes
 from protocol.runspec import RunSpec
 from teacher_service.run_session import Outcome, RunSession
-from teacher_service.run_store import RunStore
+from teacher_service.run_store import EpisodeLog, RunStore
 from teacher_service.state_hash import state_digest
 
 log = logging.getLogger("cpdrl.teacher")
@@ -32,15 +32,42 @@ DRAIN = 256  # messages handled per loop turn before the log is synced and acks 
 class HostedRun:
     """A RunSession with its keys, limits, files and publishers."""
 
-    def __init__(self, spec: RunSpec, namespace: str, out_dir: Path, session: zenoh.Session) -> None:
+    def __init__(self, spec: RunSpec, namespace: str, out_dir: Path, session: zenoh.Session, resume: bool) -> None:
         self.session = RunSession(spec)
         self.keys = RunKeys(namespace, spec.run_id)
         self.limits: Limits = limits_for(self.session.preset)
-        self.store = RunStore(out_dir, spec.run_id, spec.to_config())
+        self.store = RunStore(out_dir, spec.run_id, spec.to_config(), resume=resume)
         self.zenoh = session
-        self.token = session.liveliness().declare_token(self.keys.alive_teacher)
+        self.token: Any = None  # declared once the service listens, so a worker never calls too early
         self.status_publisher = session.declare_publisher(self.keys.status)
         self.publishers: dict[str, Any] = {}
+
+    def resume(self) -> int:
+        """Restore the latest checkpoint, then replay the episode log past it: the state is then that of
+        a teacher that never stopped. Returns the number of episodes replayed."""
+        state = self.store.load_checkpoint()
+        if state is not None:
+            self.session.load_state_dict(state)
+        applied = self.session.dealer.applied
+        self.store.truncate_after(applied)
+        records = list(EpisodeLog.read(self.store.episodes.path))
+        for raw in records[applied:]:
+            # Already durable; the acks and contexts it produced go out when the worker joins again.
+            self.session.replay(from_bytes(raw, "episode", self.limits))
+            self.write_rows()
+        self.store.save_checkpoint(self.session.state_dict())
+        return len(records) - applied
+
+    def write_rows(self) -> None:
+        """The trace, metrics and particle rows the session produced since the last call."""
+        session, store = self.session, self.store
+        store.trace.extend(session.trace_rows)
+        for row in session.update_rows:
+            store.log_metrics(row)
+        store.particles.extend(session.particle_rows)
+        session.trace_rows.clear()
+        session.update_rows.clear()
+        session.particle_rows.clear()
 
     def publisher(self, key: str) -> Any:
         if key not in self.publishers:
@@ -67,7 +94,8 @@ def _contexts_in_use(run: RunSession) -> np.ndarray:
 
 class TeacherService:
     def __init__(
-        self, specs: list[RunSpec], namespace: str, out_dir: Path, session: zenoh.Session, status_period: float = 1.0
+        self, specs: list[RunSpec], namespace: str, out_dir: Path, session: zenoh.Session,
+        status_period: float = 1.0, resume: bool = False,
     ) -> None:
         ids = [s.run_id for s in specs]
         if len(set(ids)) != len(ids):
@@ -77,7 +105,12 @@ class TeacherService:
         self.inbox: queue.Queue[tuple[str, Any, Any]] = queue.Queue()
         self.rejections: Counter[str] = Counter()
         self.status_period = status_period
-        self.runs = {s.run_id: HostedRun(s, namespace, Path(out_dir), session) for s in specs}
+        self.runs = {s.run_id: HostedRun(s, namespace, Path(out_dir), session, resume) for s in specs}
+        if resume:
+            for run_id, run in self.runs.items():
+                replayed = run.resume()
+                log.warning("run %s resumed at %d applied episodes (%d replayed from the log)",
+                            run_id, run.session.dealer.applied, replayed)
         put = self.inbox.put
         self._handles = [
             session.declare_queryable(self.namespace.hello, lambda q: put(("hello", str(q.key_expr), q))),
@@ -91,6 +124,8 @@ class TeacherService:
                 self.namespace.alive_workers, lambda s: put(("alive", str(s.key_expr), s.kind)), history=True
             ),
         ]
+        for run in self.runs.values():
+            run.token = session.liveliness().declare_token(run.keys.alive_teacher)
 
     # -- the loop --------------------------------------------------------------------------------
 
@@ -174,13 +209,7 @@ class TeacherService:
             run.store.episodes.append(record)
         if outcome.log_records:
             run.store.episodes.sync()
-        run.store.trace.extend(run.session.trace_rows)
-        for row in run.session.update_rows:
-            run.store.log_metrics(row)
-        run.store.particles.extend(run.session.particle_rows)
-        run.session.trace_rows.clear()
-        run.session.update_rows.clear()
-        run.session.particle_rows.clear()
+        run.write_rows()
         if outcome.updated:
             run.store.save_checkpoint(run.session.state_dict())
         for worker, seqs in outcome.acks.items():

@@ -38,15 +38,17 @@ def cpdrl_command(*args: str) -> list[str]:
 
 @contextlib.contextmanager
 def teacher_process(
-    job: JobConfig, endpoint: str | None, tmp_path: Path, lease_ms: int = 2000
+    job: JobConfig, endpoint: str | None, tmp_path: Path, lease_ms: int = 2000, resume: bool = False
 ) -> Iterator[subprocess.Popen]:
-    """A teacher listening on `endpoint` (None: the job's network settings, e.g. a router client)."""
+    """A teacher listening on `endpoint` (None: the job's network settings, e.g. a router client);
+    with `resume`, `cpdrl teacher --resume` of the job's out directory."""
     job_file = tmp_path / "job.json"
     job_file.write_text(json.dumps(job.to_dict()))
-    log = open(tmp_path / "teacher.log", "w")
+    log = open(tmp_path / "teacher.log", "a")
     listen = ["--listen", endpoint] if endpoint else []
+    source = ["--resume", job.out] if resume else ["--job-json", str(job_file)]
     process = subprocess.Popen(
-        cpdrl_command("-v", "teacher", "--job-json", str(job_file), *listen, "--lease-ms", str(lease_ms)),
+        cpdrl_command("-v", "teacher", *source, *listen, "--lease-ms", str(lease_ms)),
         stdout=log, stderr=subprocess.STDOUT,
     )
     try:

@@ -59,3 +59,15 @@ def test_run_spec_round_trips_through_the_welcome_config():
 def test_bad_run_configs_are_refused_by_name(config, message):
     with pytest.raises((ValueError, KeyError), match=message):
         RunSpec.from_config(config)
+
+
+def test_sac_presets_keep_their_epoch_and_take_sac_overrides():
+    spec = RunSpec("st-1", "stump_tracks_trivial", "cp_drl", 1, 2, sac={"learning_starts": 100}, overrides={"epoch_steps": 500})
+    preset = spec.resolved_preset()
+    assert preset.epoch_steps == 500 and preset.sac.learning_starts == 100 and preset.learner == "sac"
+    assert RunSpec("st-2", "stump_tracks_trivial", "cp_drl", 1, 2).resolved_preset().epoch_steps == 50_000
+    assert RunSpec.from_config(spec.to_config()) == spec
+    with pytest.raises(ValueError, match="ppo.n_steps"):
+        RunSpec("pm", "point_mass", "cp_drl", 1, 2, overrides={"epoch_steps": 500}).resolved_preset()
+    with pytest.raises(ValueError, match="sac.tau_x"):
+        RunSpec("st-3", "stump_tracks_trivial", "cp_drl", 1, 2, sac={"tau_x": 1})
