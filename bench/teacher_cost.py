@@ -102,33 +102,33 @@ def seconds(call: Callable[[], Any]) -> float:
 
 
 def episode_cost(preset: Preset, rounds: int, per_round: int, warmup: int) -> dict[str, Any]:
-    """`CPDRL.update` on episodes that trigger no distribution update, and `CausalEnsembles.observe` alone."""
+    """`CPDRL.update` on episodes that trigger no distribution update, `CausalEnsembles.observe` alone,
+    and plain CURROT's `update` (the bookkeeping CP-DRL adds the ensembles to)."""
     rng = np.random.default_rng(0)
     episodes = [random_episode(preset, rng) for _ in range(per_round)]
-    curriculum: CPDRL = make_cp_drl(preset, seed=0)
+    cp_drl: CPDRL = make_cp_drl(preset, seed=0)
+    currot = make_currot(preset, seed=0)
     ensembles = CausalEnsembles(preset.state_dim, preset.action_dim, preset.cp_drl, torch.Generator().manual_seed(0))
     for episode in episodes[:warmup]:
-        curriculum.update(episode)
+        cp_drl.update(episode)
         ensembles.observe(episode)
-    update_s: list[float] = []
-    observe_s: list[float] = []
-    updates_skipped = 0
+    samples: dict[str, list[float]] = {"update_ms": [], "observe_ms": [], "currot_update_ms": []}
+    left_out = 0
     for _ in range(rounds):
-        for episode in episodes:
-            version = curriculum.version
-            elapsed = seconds(lambda: curriculum.update(episode))
-            if curriculum.version == version:
-                update_s.append(elapsed)
-            else:
-                updates_skipped += 1
-        observe_s += [seconds(lambda: ensembles.observe(episode)) for episode in episodes]
-    update, observe = summary(update_s, 1e3), summary(observe_s, 1e3)
+        for curriculum, name in ((cp_drl, "update_ms"), (currot, "currot_update_ms")):
+            for episode in episodes:
+                version = curriculum.version
+                elapsed = seconds(lambda: curriculum.update(episode))
+                if curriculum.version == version:
+                    samples[name].append(elapsed)
+                else:
+                    left_out += 1
+        samples["observe_ms"] += [seconds(lambda: ensembles.observe(episode)) for episode in episodes]
     return {
         "episode_steps": preset.max_episode_steps, "state_dim": preset.state_dim, "action_dim": preset.action_dim,
         "ensemble_size": preset.cp_drl.ensemble_size,
-        "update_ms": update, "observe_ms": observe,
-        "bookkeeping_ms_median": update["median"] - observe["median"],
-        "calls_with_distribution_update_left_out": updates_skipped,
+        **{name: summary(values, 1e3) for name, values in samples.items()},
+        "calls_with_distribution_update_left_out": left_out,
     }
 
 
@@ -269,38 +269,51 @@ def batched_vs_loop(preset: Preset, rounds: int, per_round: int, warmup: int) ->
 # -- the whole benchmark ----------------------------------------------------------------------------
 
 
+SECTIONS = ("episode", "currot", "ensembles")
+
+
+def run_sections(sections: list[str], rounds: int, quick: bool) -> dict[str, Any]:
+    """The chosen measurements, and which targets they meet."""
+    result: dict[str, Any] = {}
+    met: dict[str, bool] = {}
+    if "episode" in sections:
+        result["per_episode"] = {
+            "point_mass": episode_cost(POINT_MASS, rounds, per_round=10 if quick else 100, warmup=20),
+            "bipedal_sized": episode_cost(BIPEDAL_SIZED, rounds, per_round=3 if quick else 20, warmup=3),
+        }
+        pm_ms = result["per_episode"]["point_mass"]["update_ms"]["median"]
+        met["point_mass_episode_le_5ms"] = pm_ms <= TARGETS["point_mass_episode_ms"]
+        met["point_mass_episode_goal_2ms"] = pm_ms <= TARGETS["point_mass_episode_goal_ms"]
+    if "currot" in sections:
+        result["currot_update"] = {
+            "n100": currot_update_cost(POINT_MASS, timed=4 if quick else 20),
+            "n500": currot_update_cost(CURROT_500, timed=3 if quick else 10),
+        }
+        n500_s = result["currot_update"]["n500"]["update_s"]["median"]
+        met["currot_update_n500_le_0.5s"] = n500_s <= TARGETS["currot_update_n500_s"]
+    if "ensembles" in sections:
+        result["batched_vs_loop"] = {
+            "point_mass": batched_vs_loop(POINT_MASS, rounds, per_round=10 if quick else 40, warmup=5),
+            "bipedal_sized": batched_vs_loop(BIPEDAL_SIZED, rounds, per_round=2 if quick else 6, warmup=2),
+        }
+        for name, r in result["batched_vs_loop"].items():
+            met[f"batched_ge_4x_{name}"] = r["speedup"]["median"] >= TARGETS["batched_speedup"]
+    return {"met": met, **result}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds per measurement")
+    parser.add_argument("--only", choices=SECTIONS, action="append", help="run only this part (repeatable)")
     parser.add_argument("--quick", action="store_true", help="a smoke run: few rounds, not for figures")
+    parser.add_argument("--out", default="teacher_cost.json", help="file name under bench/results/")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    rounds = 2 if args.quick else args.rounds
     info = machine()
-    per_episode = {
-        "point_mass": episode_cost(POINT_MASS, rounds, per_round=10 if args.quick else 100, warmup=20),
-        "bipedal_sized": episode_cost(BIPEDAL_SIZED, rounds, per_round=3 if args.quick else 20, warmup=3),
-    }
-    currot = {
-        "n100": currot_update_cost(POINT_MASS, timed=4 if args.quick else 20),
-        "n500": currot_update_cost(CURROT_500, timed=3 if args.quick else 10),
-    }
-    ensembles = {
-        "point_mass": batched_vs_loop(POINT_MASS, rounds, per_round=10 if args.quick else 40, warmup=5),
-        "bipedal_sized": batched_vs_loop(BIPEDAL_SIZED, rounds, per_round=2 if args.quick else 6, warmup=2),
-    }
-    pm_ms = per_episode["point_mass"]["update_ms"]["median"]
-    met = {
-        "point_mass_episode_le_5ms": pm_ms <= TARGETS["point_mass_episode_ms"],
-        "point_mass_episode_goal_2ms": pm_ms <= TARGETS["point_mass_episode_goal_ms"],
-        "currot_update_n500_le_0.5s": currot["n500"]["update_s"]["median"] <= TARGETS["currot_update_n500_s"],
-        **{f"batched_ge_4x_{name}": r["speedup"]["median"] >= TARGETS["batched_speedup"] for name, r in ensembles.items()},
-    }
+    result = run_sections(args.only or list(SECTIONS), 2 if args.quick else args.rounds, args.quick)
     info["loadavg_after"] = os.getloadavg()
-    result = {"machine": info, "quick": args.quick, "targets": TARGETS, "met": met,
-              "per_episode": per_episode, "currot_update": currot, "batched_vs_loop": ensembles}
-    print(json.dumps({"met": met, "pm_update_ms": pm_ms, "n500_s": currot["n500"]["update_s"]["median"]}, indent=2))
-    print("wrote", write("teacher_cost.quick.json" if args.quick else "teacher_cost.json", result))
+    print(json.dumps(result["met"], indent=2))
+    print("wrote", write(args.out, {"machine": info, "quick": args.quick, "targets": TARGETS, **result}))
 
 
 if __name__ == "__main__":

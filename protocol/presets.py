@@ -94,6 +94,7 @@ class Preset:
     sample_initial: Sampler
     sample_target: Sampler
     sample_evaluation: Sampler
+    sample_target_in_bounds: Sampler  # the target restricted to the bounds: `default` and the W2 metric
     currot: CurrotSettings
     cp_drl: CPDRLSettings
     learner: str  # "ppo" or "sac"
@@ -148,6 +149,7 @@ POINT_MASS = Preset(
     sample_initial=point_mass_initial,
     sample_target=point_mass_target,
     sample_evaluation=point_mass_evaluation,
+    sample_target_in_bounds=point_mass_evaluation,
     currot=CurrotSettings(
         n_particles=100, n_update=40, delta=4.0, epsilon=0.5, wait_until_threshold=True,
         return_kind="discounted",
@@ -161,11 +163,13 @@ POINT_MASS = Preset(
 
 def stump_tracks_test_set(n: int = 100, rng: np.random.Generator | None = None) -> np.ndarray:
     """TeachMyAgent's parametric_stumps_test_set: the 10 x 10 grid of heights {0, 1/3, ..., 3} x
-    spacings {0, 2/3, ..., 6}, the same for both settings; fixed, so the rng is unused."""
-    if n != 100:
-        raise ValueError(f"the stump-tracks test set has exactly 100 tasks, not {n}")
+    spacings {0, 2/3, ..., 6}, the same for both settings; fixed, so the rng is unused. A smaller n
+    (smoke tests) takes an evenly spread subset of the grid."""
+    if not 1 <= n <= 100:
+        raise ValueError(f"the stump-tracks test set has 100 tasks; asked for {n}")
     heights, spacings = np.meshgrid(np.linspace(0.0, 3.0, 10), np.linspace(0.0, 6.0, 10), indexing="ij")
-    return np.stack([heights.ravel(), spacings.ravel()], axis=1)
+    grid = np.stack([heights.ravel(), spacings.ravel()], axis=1)
+    return grid[np.linspace(0, 99, n).round().astype(int)]
 
 
 def _stump_tracks(name: str, height: tuple[float, float]) -> Preset:
@@ -183,6 +187,7 @@ def _stump_tracks(name: str, height: tuple[float, float]) -> Preset:
         sample_initial=space.uniform,
         sample_target=space.uniform,
         sample_evaluation=stump_tracks_test_set,
+        sample_target_in_bounds=space.uniform,
         currot=CurrotSettings(
             n_particles=500, n_update=50, delta=180.0, epsilon=epsilon, wait_until_threshold=False,
             return_kind="undiscounted",

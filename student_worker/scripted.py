@@ -21,15 +21,36 @@ BLOCK, RELIABLE = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
 
 
 def one_step_episode(context: np.ndarray, state_dim: int, action_dim: int) -> Episode:
-    z = np.zeros((1, state_dim), dtype=np.float32)
+    return synthetic_episode(context, state_dim, action_dim, length=1, rng=None)
+
+
+def synthetic_episode(
+    context: np.ndarray, state_dim: int, action_dim: int, length: int, rng: np.random.Generator | None
+) -> Episode:
+    """An episode of `length` steps: zeros, or random values when an rng is given (for payload checks)."""
+    def draw(*shape: int) -> np.ndarray:
+        return (rng.standard_normal(shape) if rng is not None else np.zeros(shape)).astype(np.float32)
+
+    states = draw(length + 1, state_dim)
+    rewards = draw(length) if rng is not None else np.ones(length, np.float32)
+    dones = np.zeros(length, bool)
+    dones[-1] = True
+    total = float(rewards.astype(np.float64).sum())
     return Episode(
-        context=context, states=z, actions=np.zeros((1, action_dim), np.float32), rewards=np.ones(1, np.float32),
-        next_states=z, dones=np.ones(1, bool), discounted_return=1.0, undiscounted_return=1.0, success=False,
+        context=context, states=states[:-1], actions=draw(length, action_dim), rewards=rewards,
+        next_states=states[1:], dones=dones, discounted_return=total, undiscounted_return=total, success=False,
     )
 
 
 class ScriptedStudent:
-    def __init__(self, session: zenoh.Session, namespace: str, run_ids: list[str], preset: str, worker_id: str) -> None:
+    def __init__(
+        self, session: zenoh.Session, namespace: str, run_ids: list[str], preset: str, worker_id: str,
+        episode_length: int = 1, seed: int | None = None,
+    ) -> None:
+        """Episodes of `episode_length` steps, random when `seed` is given (zeros otherwise)."""
+        self.episode_length = episode_length
+        self.rng = None if seed is None else np.random.default_rng(seed)
+        self.sent: dict[str, list[bytes]] = {run_id: [] for run_id in run_ids}
         self.zenoh = session
         self.preset = get_preset(preset)
         self.limits = limits_for(self.preset)
@@ -86,9 +107,13 @@ class ScriptedStudent:
                 if self.seq[run_id] >= episodes_per_run:
                     break
                 self.received[run_id].append((int(context_id), context.copy()))
-                episode = one_step_episode(context, self.preset.state_dim, self.preset.action_dim)
+                episode = synthetic_episode(
+                    context, self.preset.state_dim, self.preset.action_dim, self.episode_length, self.rng
+                )
                 message = EpisodeMessage.from_episode(run_id, self.worker_id, self.seq[run_id], int(context_id), int(version), episode)
-                self.publishers[run_id].put(to_bytes(message))
+                payload = to_bytes(message)
+                self.sent[run_id].append(payload)
+                self.publishers[run_id].put(payload)
                 self.seq[run_id] += 1
 
     def close(self) -> None:

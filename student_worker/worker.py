@@ -224,6 +224,8 @@ class StudentWorker:
             "unacked": sorted(self.unacked),
             "contexts_received": len(self.seen_context_ids),
             "foreign_contexts": self.foreign_contexts,
+            "env_steps": int(self.student.model.num_timesteps) if self.student else 0,
+            "gradient_steps": int(self.student.model._n_updates) if self.student else 0,  # SB3's own count
         }
         (self.out_dir / f"summary-{self.worker_id}.json").write_text(json.dumps(summary, indent=2))
 

@@ -35,7 +35,7 @@ class FixedDistribution(Curriculum):
         self.window_returns.append(episode.performance(self.preset.currot.return_kind))
         if len(self.window_contexts) >= self.window:
             in_use = self.contexts_in_use()
-            target = self.preset.sample_evaluation(in_use.shape[0], self.metric_rng)
+            target = self.preset.sample_target_in_bounds(in_use.shape[0], self.metric_rng)
             self._metrics = {
                 "curriculum/episodes": float(self.episodes),
                 "curriculum/w2_to_target": w2_distance(in_use, target),
@@ -75,7 +75,7 @@ def make_random(preset: Preset, seed: int) -> FixedDistribution:
 
 @register("default")
 def make_default(preset: Preset, seed: int) -> FixedDistribution:
-    return FixedDistribution(preset, seed, preset.sample_evaluation)
+    return FixedDistribution(preset, seed, preset.sample_target_in_bounds)
 
 
 class Sequence(FixedDistribution):

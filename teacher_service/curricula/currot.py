@@ -116,7 +116,7 @@ class Currot(Curriculum):
 
     def _update_metrics(self, returns: np.ndarray, avg_perf: float) -> dict[str, float]:
         in_use = self.contexts_in_use()
-        target = self.preset.sample_evaluation(in_use.shape[0], self.metric_rng)
+        target = self.preset.sample_target_in_bounds(in_use.shape[0], self.metric_rng)
         stds = self.success_buffer.search_stds()
         return {
             "curriculum/updates": float(self.version),
