@@ -1,6 +1,7 @@
 """The service's overhead: PPO + cp_drl on Point Mass in-process against a real teacher and worker.
 
     python bench/overhead.py                   # writes bench/results/overhead.json (about 10 minutes)
+    python bench/overhead.py --profile         # where the service's time goes (needs py-spy)
 
 Both sides run the same job (same seeds, so the same curriculum states, checked by their hashes) as
 fresh processes: `taskset -c 0` on every process ("pinned"), then on all cores ("unpinned"), in the
@@ -20,6 +21,7 @@ import csv
 import datetime
 import json
 import os
+import re
 import resource
 import signal
 import socket
@@ -27,6 +29,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +42,10 @@ EPOCHS = 8
 JOB = {"methods": ["cp_drl"], "seeds": [1], "window": 2, "workers": 1,
        "evaluation": {"eval_every": 1000, "eval_episodes": 10}}  # full PPO settings; one small evaluation
 TARGET, GOAL = 0.95, 0.97
+SPY_RATE = 100  # py-spy samples per second in --profile
+PROJECT = ("teacher_service/", "student_worker/", "protocol/", "cpdrl/", "stable_baselines3/")
+SERVICE = ("teacher_service/service.py", "teacher_service/run_store.py", "teacher_service/run_session.py",
+           "teacher_service/state_hash.py", "protocol/", "student_worker/worker.py")  # what in-process lacks
 
 
 def job_config(out: Path, epochs: int) -> dict[str, Any]:
@@ -83,9 +90,22 @@ def children_cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
+def spy(out: Path | None) -> list[str]:
+    """A py-spy prefix sampling the command into `out` (raw collapsed stacks); none without `out`."""
+    return [] if out is None else ["py-spy", "record", "-r", str(SPY_RATE), "-f", "raw", "--nonblocking", "-o", str(out), "--"]
+
+
+def cpdrl_pid(process: subprocess.Popen) -> int:
+    """The cpdrl process itself: under py-spy its child (taskset execs python in place)."""
+    if process.args[0] != "py-spy":
+        return process.pid
+    return int(Path(f"/proc/{process.pid}/task/{process.pid}/children").read_text().split()[0])
+
+
 def stop(process: subprocess.Popen) -> None:
+    """SIGTERM to the cpdrl process (py-spy then writes its profile and exits with it)."""
     if process.poll() is None:
-        process.send_signal(signal.SIGTERM)
+        os.kill(cpdrl_pid(process), signal.SIGTERM)
         try:
             process.wait(timeout=30)
         except subprocess.TimeoutExpired:
@@ -96,8 +116,9 @@ def stop(process: subprocess.Popen) -> None:
 # -- the two sides ----------------------------------------------------------------------------------
 
 
-def run_service(cpus: str, epochs: int, tmp: Path) -> dict[str, Any]:
-    """A teacher, then (once it serves) one worker; both `cpdrl` processes under `taskset -c cpus`."""
+def run_service(cpus: str, epochs: int, tmp: Path, worker_cpus: str | None = None, profile: bool = False) -> dict[str, Any]:
+    """A teacher, then (once it serves) one worker: `cpdrl` processes under `taskset -c cpus` (the
+    worker on `worker_cpus` if given); with `profile`, each sampled by py-spy into tmp/*.raw."""
     from cpdrl.config import JobConfig
 
     job = job_config(tmp, epochs)
@@ -106,19 +127,23 @@ def run_service(cpus: str, epochs: int, tmp: Path) -> dict[str, Any]:
     job_file.write_text(json.dumps(job))
     teacher_log, worker_log = tmp / "teacher.log", tmp / "worker.log"
     with open(teacher_log, "w") as tlog, open(worker_log, "w") as wlog:
-        teacher = subprocess.Popen(cpdrl(cpus, "teacher", "--job-json", str(job_file), "--listen", endpoint),
-                                   stdout=tlog, stderr=subprocess.STDOUT)
+        teacher = subprocess.Popen(
+            spy(tmp / "teacher.raw" if profile else None) + cpdrl(cpus, "teacher", "--job-json", str(job_file), "--listen", endpoint),
+            stdout=tlog, stderr=subprocess.STDOUT,
+        )
         try:
             wait_for_line(teacher_log, "teacher serving", teacher)
-            teacher_cpu, worker_cpu = process_cpu_s(teacher.pid), children_cpu_s()
+            teacher_cpu, worker_cpu = process_cpu_s(cpdrl_pid(teacher)), children_cpu_s()
             worker = subprocess.Popen(
-                cpdrl(cpus, "worker", "--run", spec.run_id, "--preset", spec.preset, "--namespace", job["namespace"],
-                      "--connect", endpoint, "--out", job["out"]),
+                spy(tmp / "worker.raw" if profile else None) + cpdrl(
+                    worker_cpus or cpus, "worker", "--run", spec.run_id, "--preset", spec.preset,
+                    "--namespace", job["namespace"], "--connect", endpoint, "--out", job["out"],
+                ),
                 stdout=wlog, stderr=subprocess.STDOUT,
             )
             if worker.wait(timeout=1800) != 0:
                 raise RuntimeError(f"worker exited with {worker.returncode}: {worker_log.read_text()[-2000:]}")
-            teacher_cpu, worker_cpu = process_cpu_s(teacher.pid) - teacher_cpu, children_cpu_s() - worker_cpu
+            teacher_cpu, worker_cpu = process_cpu_s(cpdrl_pid(teacher)) - teacher_cpu, children_cpu_s() - worker_cpu
         finally:
             stop(teacher)
     joined = log_time(wait_for_line(worker_log, "joined run", worker))
@@ -131,6 +156,36 @@ def run_service(cpus: str, epochs: int, tmp: Path) -> dict[str, Any]:
         "worker_process_cpu_s": worker_cpu,  # the whole worker process, start-up included
         "state_hashes": hashes,
     }
+
+
+def profile_summary(raw: Path, root: str, top: int = 12) -> dict[str, Any]:
+    """Seconds sampled under `root`, each sample given to its innermost project (or SB3) function;
+    the largest of those, and the service's own code (not run in-process) on its own."""
+    innermost: Counter[str] = Counter()
+    for line in raw.read_text().splitlines():
+        stack, _, count = line.rpartition(" ")
+        frames = [re.sub(r":\d+\)$", ")", frame) for frame in stack.split(";")]
+        if any(frame.startswith(root + " ") for frame in frames):
+            ours = [frame for frame in frames if any(f"({package}" in frame for package in PROJECT)]
+            innermost[ours[-1]] += int(count)
+    service = Counter({frame: n for frame, n in innermost.items() if any(f"({path}" in frame for path in SERVICE)})
+    return {
+        "total_s": sum(innermost.values()) / SPY_RATE,
+        "innermost_s": [(frame, n / SPY_RATE) for frame, n in innermost.most_common(top)],
+        "service_s": sum(service.values()) / SPY_RATE,
+        "service_innermost_s": [(frame, n / SPY_RATE) for frame, n in service.most_common(top)],
+    }
+
+
+def profile(epochs: int) -> dict[str, Any]:
+    """One service run, teacher on core 1 and worker on core 0, both sampled by py-spy (wall clock)."""
+    with tempfile.TemporaryDirectory(prefix="bench-profile-") as tmp:
+        result = run_service("1", epochs, Path(tmp), worker_cpus="0", profile=True)
+        return {
+            "train_s": result["train_s"], "teacher_cpu_s": result["teacher_cpu_s"],
+            "teacher": profile_summary(Path(tmp) / "teacher.raw", "TeacherService.serve"),
+            "worker": profile_summary(Path(tmp) / "worker.raw", "StudentWorker.run"),
+        }
 
 
 def run_inprocess(cpus: str, epochs: int, tmp: Path) -> dict[str, Any]:
@@ -222,8 +277,13 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=4, help="pairs (in-process, service) per setting")
     parser.add_argument("--epochs", type=int, default=EPOCHS, help="PPO epochs (rollouts of 4096 steps) per run")
     parser.add_argument("--out", default="overhead.json", help="file name under bench/results/")
+    parser.add_argument("--profile", action="store_true", help="instead: one py-spy profiled service run "
+                        "(pip install py-spy) -> bench/results/overhead_profile.json")
     args = parser.parse_args()
     info = machine()
+    if args.profile:
+        print("wrote", write("overhead_profile.json", {"machine": info, "epochs": args.epochs, **profile(args.epochs)}))
+        return
     env_steps = args.epochs * POINT_MASS.ppo.n_steps  # SB3 collects exactly n_steps per epoch
     settings = {"pinned": compare("0", args.repeats, args.epochs, env_steps),
                 "unpinned": compare(f"0-{os.cpu_count() - 1}", args.repeats, args.epochs, env_steps)}

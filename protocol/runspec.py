@@ -6,6 +6,8 @@ named switches, `ppo.<field>` / `sac.<field>` and `preset.<field>` for learner a
 """
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
@@ -80,3 +82,9 @@ class RunSpec:
         if missing:
             raise ValueError(f"run config: missing {sorted(missing)}")
         return cls(**top, **groups)
+
+
+def config_hash(config: dict[str, Any]) -> str:
+    """16 hex digits identifying a resolved run config; checkpoints on both sides carry it."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]
+

@@ -6,6 +6,7 @@ to Zenoh): the learner cannot tell, which is what lets the two be compared bit f
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import gymnasium as gym
@@ -81,6 +82,11 @@ class Student:
         self.model = LEARNERS[preset.learner](self.vec_env, preset, self.seeds.learner, total_steps)
         self.epoch = 0
 
+    def restore(self, model_path: Path, epoch: int) -> None:
+        """Continue from a checkpoint taken after `epoch` epochs (SAC's replay buffer is not in it)."""
+        self.model = type(self.model).load(model_path, env=self.vec_env, device="cpu")
+        self.epoch = epoch
+
     def evaluate(self, epoch: int) -> EvaluationResult:
         """The preset's protocol on fresh evaluation contexts, with RNGs of its own (never the run's)."""
         rng = np.random.default_rng([self.seeds.evaluation, epoch])
@@ -94,8 +100,9 @@ class Student:
             seed=int(rng.integers(2**31)),
         )
 
-    def train(self, epochs: int) -> None:
-        for _ in range(epochs):
+    def train(self, until_epoch: int) -> None:
+        """Train until `until_epoch` epochs are done (from wherever a restore left the student)."""
+        while self.epoch < until_epoch:
             if self.epoch % self.preset.eval_every == 0 and self.on_evaluation is not None:
                 result = self.evaluate(self.epoch)
                 self.on_evaluation(self.epoch, self.model.num_timesteps, result)

@@ -10,6 +10,7 @@ import json
 import logging
 import os
 import queue
+import shutil
 import socket
 import time
 from collections import deque
@@ -25,23 +26,48 @@ from protocol.episode import Episode
 from protocol.keys import RunKeys
 from protocol.messages import EpisodeMessage, EvaluationMessage, Hello, Limits, Welcome, from_bytes, limits_for, to_bytes
 from protocol.presets import get_preset
-from protocol.runspec import RunSpec
+from protocol.runspec import RunSpec, config_hash
 from student_worker.evaluation import EvaluationResult
 from student_worker.training import Student
 
 log = logging.getLogger("cpdrl.worker")
 BLOCK, RELIABLE = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
 RESEND_AFTER_S = 5.0
+STATE = "state.json"
 POLL_S = 0.2
+
+
+class Spool:
+    """Episodes sent and not yet acknowledged, one file each, so a restarted worker can resend them.
+
+    Written without fsync: they survive a crash of the process (the failure we guard against), not
+    a power loss of the worker host.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path  # created at the first put: on one host the teacher makes the run directory first
+
+    def put(self, seq: int, payload: bytes) -> None:
+        self.path.mkdir(parents=True, exist_ok=True)
+        tmp = self.path / f"{seq:09d}.tmp"
+        tmp.write_bytes(payload)
+        os.replace(tmp, self.path / f"{seq:09d}.episode")
+
+    def remove(self, seq: int) -> None:
+        (self.path / f"{seq:09d}.episode").unlink(missing_ok=True)
+
+    def load(self) -> list[tuple[int, bytes]]:
+        return [(int(p.stem), p.read_bytes()) for p in sorted(self.path.glob("*.episode"))]
 
 
 class WorkerRefused(RuntimeError):
     """The teacher will not let this worker serve the run (wrong preset, protocol version, unknown run)."""
 
 
-def default_worker_id() -> str:
-    host = "".join(ch if ch.isalnum() or ch in "-_." else "-" for ch in socket.gethostname())[:40]
-    return f"{host}-{os.getpid()}"
+def default_worker_id(run_id: str) -> str:
+    """<host>-<run>: stable across restarts, so a restarted worker finds its spool and checkpoint."""
+    host = "".join(ch if ch.isalnum() or ch in "-_." else "-" for ch in socket.gethostname())[:20]
+    return f"{host}-{run_id}"[-64:].lstrip("-._") or run_id
 
 
 @dataclass
@@ -57,10 +83,12 @@ class StudentWorker:
     ) -> None:
         self.zenoh = session
         self.keys = RunKeys(namespace, run_id)
-        self.worker_id = worker_id or default_worker_id()
+        self.worker_id = worker_id or default_worker_id(run_id)
         self.preset_name = preset
         self.limits: Limits = limits_for(get_preset(preset))
         self.out_dir = Path(out_dir) / run_id / "student"
+        self.spool = Spool(self.out_dir / f"spool-{self.worker_id}")
+        self.config_hash = ""
         self.join_timeout_s = join_timeout_s
         self.inbox: queue.Queue[tuple[str, Any]] = queue.Queue()
         self.contexts: deque[tuple[int, np.ndarray, int]] = deque()
@@ -130,6 +158,7 @@ class StudentWorker:
         context_id, version = self.current
         message = EpisodeMessage.from_episode(self.keys.run_id, self.worker_id, self.seq, context_id, version, episode)
         payload = to_bytes(message)
+        self.spool.put(self.seq, payload)
         self.unacked[self.seq] = _Unacked(payload, time.monotonic())
         self.episodes.put(payload)
         self.seq += 1
@@ -177,6 +206,7 @@ class StudentWorker:
                 for seq in ack.seqs.tolist():
                     if self.unacked.pop(seq, None) is not None:
                         self.acked_total += 1
+                        self.spool.remove(seq)
             elif kind == "teacher" and payload == zenoh.SampleKind.DELETE:
                 self.teacher_lost = True
                 log.warning("the teacher is gone; keeping %d unacknowledged episodes until it returns", len(self.unacked))
@@ -198,12 +228,15 @@ class StudentWorker:
     # -- the whole run ---------------------------------------------------------------------------
 
     def run(self, ack_timeout_s: float = 60.0) -> RunSpec:
-        """Join, train the run's epochs, checkpoint at every evaluation, wait for the last acks."""
+        """Join, continue from this worker's checkpoint if it has one for this run, train the run's
+        epochs, checkpoint at every evaluation, and wait for the last acks."""
         spec = self.join()
+        self.config_hash = config_hash(spec.to_config())
         self.student = Student(
             spec.resolved_preset(), spec.seed, self.next_context, self.on_episode, self.on_evaluation,
             total_epochs=spec.epochs,
         )
+        self.resume_from_disk()
         self.student.train(spec.epochs)
         self.checkpoint()
         deadline = time.monotonic() + ack_timeout_s
@@ -230,11 +263,41 @@ class StudentWorker:
         (self.out_dir / f"summary-{self.worker_id}.json").write_text(json.dumps(summary, indent=2))
 
     def checkpoint(self) -> None:
-        """The SB3 model, saved to a temporary file and renamed, so a crash never leaves half a file."""
+        """The SB3 model after `epoch` epochs, then the state file naming it (each written whole and
+        renamed), so a crash leaves either the old checkpoint or the new one."""
+        epoch = self.student.epoch
         self.out_dir.mkdir(parents=True, exist_ok=True)
+        model = self.out_dir / f"model-{epoch:05d}.zip"
         tmp = self.out_dir / "model.tmp.zip"
         self.student.model.save(tmp)
-        os.replace(tmp, self.out_dir / "model.zip")
+        os.replace(tmp, model)
+        state = {"config_hash": self.config_hash, "worker_id": self.worker_id, "epoch": epoch, "model": model.name}
+        (self.out_dir / "state.tmp.json").write_text(json.dumps(state))
+        os.replace(self.out_dir / "state.tmp.json", self.out_dir / STATE)
+        for old in self.out_dir.glob("model-*.zip"):
+            if old != model:
+                old.unlink()
+        shutil.copyfile(model, self.out_dir / "model.zip")  # the latest, under a stable name
+
+    def resume_from_disk(self) -> None:
+        """After a crash: resend the spooled episodes the teacher has not acknowledged, and put the
+        learner back to its last checkpoint (it rolls back; the teacher loses nothing)."""
+        for seq, payload in self.spool.load():
+            if seq < self.seq:  # acknowledged before the crash (Welcome.last_acked_seq)
+                self.spool.remove(seq)
+                continue
+            self.unacked[seq] = _Unacked(payload, time.monotonic())
+            self.episodes.put(payload)
+            self.seq = seq + 1
+        state_file = self.out_dir / STATE
+        if not state_file.exists():
+            return
+        state = json.loads(state_file.read_text())
+        if state["config_hash"] != self.config_hash or state["worker_id"] != self.worker_id:
+            log.warning("%s belongs to another run or worker; starting the learner afresh", state_file)
+            return
+        self.student.restore(self.out_dir / state["model"], int(state["epoch"]))
+        log.warning("resumed the learner at epoch %d; resent %d unacknowledged episodes", state["epoch"], len(self.unacked))
 
     def close(self) -> None:
         self.token.undeclare()

@@ -55,6 +55,7 @@ class RunSession:
         self.env_steps = 0
         self.last_eval_return = float("nan")
         self.last_eval_epoch = 0
+        self.evaluated_epochs: set[int] = set()
         self.update_rows: list[dict[str, Any]] = []  # one per distribution update, drained by the service
         self.trace_rows: list[dict[str, Any]] = []  # one per applied episode: the curriculum trace
         self.particle_rows: list[dict[str, Any]] = []  # the contexts in use, every PARTICLE_SNAPSHOT_EVERY updates
@@ -175,6 +176,10 @@ class RunSession:
         if message.worker_id not in self.next_seq:
             self.counts["rejected_unknown_worker"] += 1
             return None
+        if message.epoch in self.evaluated_epochs:  # a restarted worker evaluates its checkpoint's epoch again
+            self.counts["duplicate_evaluations"] += 1
+            return None
+        self.evaluated_epochs.add(message.epoch)
         returns = (
             message.discounted_returns if self.preset.eval_return_kind == "discounted" else message.undiscounted_returns
         )
@@ -212,6 +217,7 @@ class RunSession:
             "completed": sorted(self.completed),
             "counts": dict(self.counts),
             "env_steps": self.env_steps,
+            "evaluated_epochs": sorted(self.evaluated_epochs),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -225,6 +231,7 @@ class RunSession:
         self.completed = {int(i) for i in state["completed"]}
         self.counts = Counter(state["counts"])
         self.env_steps = int(state["env_steps"])
+        self.evaluated_epochs = {int(e) for e in state["evaluated_epochs"]}
         self.worker = None
         self.held = {}
 

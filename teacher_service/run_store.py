@@ -6,7 +6,6 @@ is acknowledged, checkpoints are written to a temporary file, fsynced and rename
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import logging
@@ -18,12 +17,10 @@ from typing import Any, Callable, Iterator
 
 import torch
 
+from protocol.runspec import config_hash
+
 _RECORD_HEADER = struct.Struct("<I")
 log = logging.getLogger("cpdrl.teacher")
-
-
-def config_hash(config: dict[str, Any]) -> str:
-    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def atomic_write(path: Path, data: bytes) -> None:

@@ -88,7 +88,8 @@ def test_a_killed_worker_is_noticed_and_its_contexts_taken_back(tmp_path):
         assert second.wait(timeout=240) == 0, (tmp_path / f"worker-{spec.run_id}.log").read_text()[-3000:]
         assert teacher.poll() is None
     records = read_log_records(run_dir)
-    pairs = [(r.worker_id, r.seq) for r in records]
     contexts = [r.context_id for r in records]
-    assert len(pairs) == len(set(pairs)) and len(contexts) == len(set(contexts))
-    assert len({r.worker_id for r in records}) == 2
+    assert len(contexts) == len(set(contexts))
+    # The replacement has the same (stable) worker id: it numbers on from its spool, no gap, no repeat.
+    assert len({r.worker_id for r in records}) == 1
+    assert [r.seq for r in records] == list(range(len(records)))
