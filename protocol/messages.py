@@ -383,7 +383,7 @@ def from_bytes(data: bytes, expected_kind: str, limits: Limits) -> Message:
         raise ProtocolError(f"{expected_kind}.version", f"peer speaks protocol version {version}, "
                             f"this side speaks version {PROTOCOL_VERSION}", "bad_version")
     kind = obj.get("kind")
-    if kind not in KINDS:
+    if not isinstance(kind, str) or kind not in KINDS:  # an array as kind once crashed `in` (fuzzing)
         raise ProtocolError(f"{expected_kind}.kind", f"unknown message kind {str(kind)[:64]!r}", "unknown_kind")
     if kind != expected_kind:
         raise ProtocolError(f"{expected_kind}.kind", f"got a {kind!r} message", "wrong_kind")

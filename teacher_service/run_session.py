@@ -73,6 +73,7 @@ class RunSession:
         if self.worker not in (None, worker_id):
             return refuse(f"run {self.spec.run_id} already has a live worker ({self.worker})")
         self.worker = worker_id
+        self.counts["joins"] += 1
         self.next_seq.setdefault(worker_id, 0)
         welcome = Welcome(self.spec.run_id, True, "", self.spec.to_config(), self.next_seq[worker_id] - 1)
         return welcome, sorted(self.outstanding.values(), key=lambda d: d.context_id)

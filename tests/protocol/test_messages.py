@@ -298,3 +298,15 @@ def test_bytes_keys_do_not_crash_the_unknown_field_check():
     obj = decode(to_bytes(EP), 1 << 20)
     data = msgpack.packb({**obj, b"raw": 1, "z": 2}, default=codec._pack_default)
     reject(data, "episode", "episode", "bad_field")
+
+
+def test_a_non_string_kind_is_an_unknown_kind_not_a_crash():
+    """Found by tests/integration/test_fuzz.py: an array in `kind` made `kind in KINDS` raise TypeError."""
+    from protocol.codec import encode
+    from protocol.messages import ProtocolError, from_bytes, limits_for
+    from protocol.presets import POINT_MASS
+
+    for kind in (np.zeros(3), [1, 2], {"a": 1}, 7, None):
+        with pytest.raises(ProtocolError) as error:
+            from_bytes(encode({"kind": kind, "version": 1}), "episode", limits_for(POINT_MASS))
+        assert error.value.reason_code == "unknown_kind"
