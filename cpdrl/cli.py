@@ -37,7 +37,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from cpdrl.plots import plot_job
 
     job = load_job(args.config, _job_overrides(args))
-    code = Launcher(job, lease_ms=args.lease_ms).run()
+    code = Launcher(job, lease_ms=args.lease_ms, resume=args.resume).run()
     if code == 0:
         for figure in plot_job(Path(job.out)):
             print(f"cpdrl: wrote {figure}")
@@ -50,7 +50,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     job = load_job(args.config, _job_overrides(args))
     results = Path(args.results or f"results/{job.preset}")
-    return Launcher(job, lease_ms=args.lease_ms, results=results).run()
+    return Launcher(job, lease_ms=args.lease_ms, results=results, resume=args.resume).run()
 
 
 def cmd_teacher(args: argparse.Namespace) -> int:
@@ -122,11 +122,13 @@ def parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="teacher + workers on this machine")
     job_options(run)
+    run.add_argument("--resume", action="store_true", help="continue an interrupted job in its out directory")
     run.set_defaults(func=cmd_run)
 
     sweep = sub.add_parser("sweep", help="many runs, each recorded in a results folder as it finishes")
     job_options(sweep)
     sweep.add_argument("--results", help="where run records go (default results/<preset>)")
+    sweep.add_argument("--resume", action="store_true", help="continue interrupted runs instead of restarting them")
     sweep.set_defaults(func=cmd_sweep)
 
     teacher = sub.add_parser("teacher", help="the teacher half, for multi-host runs")

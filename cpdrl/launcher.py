@@ -39,9 +39,14 @@ def _cpdrl(*args: str) -> list[str]:
 
 
 class Launcher:
-    def __init__(self, job: JobConfig, lease_ms: int | None = None, results: Path | None = None) -> None:
-        """With `results`, each finished run's record goes there, and runs already recorded are skipped."""
+    def __init__(
+        self, job: JobConfig, lease_ms: int | None = None, results: Path | None = None, resume: bool = False
+    ) -> None:
+        """With `results`, each finished run's record goes there, and runs already recorded are skipped.
+        With `resume`, the teacher continues every started run from its checkpoint and episode log, and
+        each worker from its spool and learner checkpoint."""
         self.job = job
+        self.resume = resume
         self.results = results
         self.specs = {
             spec.run_id: spec for spec in job.runs() if results is None or not has_record(results, spec.run_id)
@@ -60,8 +65,14 @@ class Launcher:
     def teacher_command(self) -> list[str]:
         self.out.mkdir(parents=True, exist_ok=True)
         job_file = self.out / "job.json"
-        job_file.write_text(json.dumps(self.job.to_dict(), indent=2, sort_keys=True))
-        command = ["teacher", "--job-json", str(job_file), "--listen", self.endpoint]
+        if self.resume and job_file.exists():
+            recorded = JobConfig.from_dict(json.loads(job_file.read_text()))
+            if recorded.runs() != self.job.runs():
+                raise SystemExit(f"--resume: {job_file} describes other runs than this job; refusing to mix them")
+            command = ["teacher", "--resume", str(self.out), "--listen", self.endpoint]
+        else:
+            job_file.write_text(json.dumps(self.job.to_dict(), indent=2, sort_keys=True))
+            command = ["teacher", "--job-json", str(job_file), "--listen", self.endpoint]
         command += [arg for run_id in self.specs for arg in ("--only", run_id)]
         return _cpdrl(*command, *(["--lease-ms", str(self.lease_ms)] if self.lease_ms else []))
 

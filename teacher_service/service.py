@@ -105,9 +105,15 @@ class TeacherService:
         self.inbox: queue.Queue[tuple[str, Any, Any]] = queue.Queue()
         self.rejections: Counter[str] = Counter()
         self.status_period = status_period
-        self.runs = {s.run_id: HostedRun(s, namespace, Path(out_dir), session, resume) for s in specs}
+        # A run of a resumed job that never started has nothing to resume: it starts fresh.
+        started = {s.run_id for s in specs if (Path(out_dir) / s.run_id / "config.json").exists()}
+        self.runs = {
+            s.run_id: HostedRun(s, namespace, Path(out_dir), session, resume and s.run_id in started) for s in specs
+        }
         if resume:
             for run_id, run in self.runs.items():
+                if run_id not in started:
+                    continue
                 replayed = run.resume()
                 log.warning("run %s resumed at %d applied episodes (%d replayed from the log)",
                             run_id, run.session.dealer.applied, replayed)

@@ -81,3 +81,29 @@ def test_ctrl_c_stops_every_process_and_keeps_the_checkpoint(tmp_path):
     teachers = subprocess.run(["pgrep", "-f", f"teacher --job-json {tmp_path}"], capture_output=True, text=True)
     assert teachers.stdout.strip() == ""
     assert (tmp_path / "runs" / run_id / "checkpoints" / "teacher.pt").exists()
+
+
+def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
+    job, namespace = write_job(tmp_path, epochs=4)
+    run_id = "point_mass-currot-s1"
+    run_dir = tmp_path / "runs" / run_id
+    first = subprocess.Popen(cpdrl_command("run", job), stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+                             start_new_session=True)
+    try:
+        wait_until(lambda: (run_dir / "student" / "state.json").exists() and (run_dir / "trace.csv").exists()
+                   and len((run_dir / "trace.csv").read_text().splitlines()) > 25, 120, "a learner checkpoint")
+        os.killpg(first.pid, signal.SIGINT)
+        assert first.wait(timeout=60) == 130
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
+    applied_before = len(read_log_records(run_dir))
+    log = open(tmp_path / "resume.log", "w")
+    second = subprocess.run(cpdrl_command("run", job, "--resume"), stdout=log, stderr=subprocess.STDOUT, timeout=300)
+    log.close()
+    assert second.returncode == 0, (tmp_path / "resume.log").read_text()[-3000:]
+    records = read_log_records(run_dir)
+    assert len(records) > applied_before
+    assert [r.seq for r in records] == list(range(len(records))) and len({r.worker_id for r in records}) == 1
+    assert len({r.context_id for r in records}) == len(records)
+    assert not (tmp_path / "runs" / f"{run_id}.previous").exists()  # resumed in place, not restarted
