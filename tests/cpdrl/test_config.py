@@ -71,3 +71,9 @@ def test_sac_presets_keep_their_epoch_and_take_sac_overrides():
         RunSpec("pm", "point_mass", "cp_drl", 1, 2, overrides={"epoch_steps": 500}).resolved_preset()
     with pytest.raises(ValueError, match="sac.tau_x"):
         RunSpec("st-3", "stump_tracks_trivial", "cp_drl", 1, 2, sac={"tau_x": 1})
+
+
+def test_every_shipped_config_loads():
+    for path in sorted((ROOT / "configs").glob("*.toml")):
+        job = load_job(path)
+        assert job.runs(), path
