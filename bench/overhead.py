@@ -92,7 +92,9 @@ def children_cpu_s() -> float:
 
 def spy(out: Path | None) -> list[str]:
     """A py-spy prefix sampling the command into `out` (raw collapsed stacks); none without `out`."""
-    return [] if out is None else ["py-spy", "record", "-r", str(SPY_RATE), "-f", "raw", "--nonblocking", "-o", str(out), "--"]
+    if out is None:
+        return []
+    return ["py-spy", "record", "-r", str(SPY_RATE), "-f", "raw", "--nonblocking", "-o", str(out), "--"]
 
 
 def cpdrl_pid(process: subprocess.Popen) -> int:
@@ -116,7 +118,9 @@ def stop(process: subprocess.Popen) -> None:
 # -- the two sides ----------------------------------------------------------------------------------
 
 
-def run_service(cpus: str, epochs: int, tmp: Path, worker_cpus: str | None = None, profile: bool = False) -> dict[str, Any]:
+def run_service(
+    cpus: str, epochs: int, tmp: Path, worker_cpus: str | None = None, profile: bool = False
+) -> dict[str, Any]:
     """A teacher, then (once it serves) one worker: `cpdrl` processes under `taskset -c cpus` (the
     worker on `worker_cpus` if given); with `profile`, each sampled by py-spy into tmp/*.raw."""
     from cpdrl.config import JobConfig
@@ -128,7 +132,8 @@ def run_service(cpus: str, epochs: int, tmp: Path, worker_cpus: str | None = Non
     teacher_log, worker_log = tmp / "teacher.log", tmp / "worker.log"
     with open(teacher_log, "w") as tlog, open(worker_log, "w") as wlog:
         teacher = subprocess.Popen(
-            spy(tmp / "teacher.raw" if profile else None) + cpdrl(cpus, "teacher", "--job-json", str(job_file), "--listen", endpoint),
+            spy(tmp / "teacher.raw" if profile else None)
+            + cpdrl(cpus, "teacher", "--job-json", str(job_file), "--listen", endpoint),
             stdout=tlog, stderr=subprocess.STDOUT,
         )
         try:
@@ -193,9 +198,10 @@ def run_inprocess(cpus: str, epochs: int, tmp: Path) -> dict[str, Any]:
     job_file, result, probe = tmp / "job.json", tmp / "inprocess.json", tmp / "construction.json"
     job_file.write_text(json.dumps(job_config(tmp, epochs)))
     before = children_cpu_s()
-    subprocess.run(["taskset", "-c", cpus, sys.executable, __file__, "inprocess", str(job_file), str(result)], check=True)
+    this = ["taskset", "-c", cpus, sys.executable, __file__]
+    subprocess.run([*this, "inprocess", str(job_file), str(result)], check=True)
     process_cpu = children_cpu_s() - before
-    subprocess.run(["taskset", "-c", cpus, sys.executable, __file__, "construction", str(job_file), str(probe)], check=True)
+    subprocess.run([*this, "construction", str(job_file), str(probe)], check=True)
     return {**json.loads(result.read_text()), **json.loads(probe.read_text()), "process_cpu_s": process_cpu}
 
 
@@ -207,7 +213,8 @@ def inprocess_command(job_file: str, result_file: str) -> None:
     spec = JobConfig.from_dict(json.loads(Path(job_file).read_text())).runs()[0]
     cpu, start = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
     record, _, student = run_in_process(
-        spec.resolved_preset(), spec.method, spec.seed, spec.epochs, window=spec.window, curriculum_options=spec.curriculum
+        spec.resolved_preset(), spec.method, spec.seed, spec.epochs, window=spec.window,
+        curriculum_options=spec.curriculum,
     )
     train_s, after = time.perf_counter() - start, resource.getrusage(resource.RUSAGE_SELF)
     Path(result_file).write_text(json.dumps({
@@ -248,7 +255,7 @@ def compare(cpus: str, repeats: int, epochs: int, env_steps: int) -> dict[str, A
                 result = {**run(cpus, epochs, Path(tmp)), "loadavg_after": os.getloadavg()}
             result["steps_per_s"] = env_steps / result["train_s"]
             runs[side].append(result)
-            print(f"  cpus {cpus} {side:9s} {result['train_s']:6.2f} s  {result['steps_per_s']:6.0f} steps/s", flush=True)
+            print(f"  cpus {cpus} {side:9s} {result['train_s']:6.2f} s {result['steps_per_s']:6.0f} steps/s", flush=True)
     pairs = list(zip(runs["inprocess"], runs["service"]))
     speed = {side: [r["steps_per_s"] for r in rs] for side, rs in runs.items()}
     reference = runs["inprocess"][0]["state_hashes"]

@@ -46,7 +46,8 @@ def _output(*command: str) -> str:
 
 def machine() -> dict[str, Any]:
     """Where, when and on what code this ran: cores, CPU model, affinity, load, versions, git state."""
-    model = next((line.split(":", 1)[1].strip() for line in _output("lscpu").splitlines() if line.startswith("Model name")), "")
+    lscpu = _output("lscpu").splitlines()
+    model = next((line.split(":", 1)[1].strip() for line in lscpu if line.startswith("Model name")), "")
     return {
         "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "nproc": os.cpu_count(),
@@ -86,8 +87,8 @@ def random_episode(preset: Preset, rng: np.random.Generator) -> Episode:
     states = rng.standard_normal((t + 1, preset.state_dim))
     rewards = rng.standard_normal(t)
     return Episode(
-        context=preset.sample_initial(1, rng)[0], states=states[:-1], actions=rng.uniform(-1, 1, (t, preset.action_dim)),
-        rewards=rewards, next_states=states[1:], dones=np.zeros(t, dtype=bool),
+        context=preset.sample_initial(1, rng)[0], states=states[:-1],
+        actions=rng.uniform(-1, 1, (t, preset.action_dim)), rewards=rewards, next_states=states[1:], dones=np.zeros(t, dtype=bool),
         discounted_return=float(rewards[0]), undiscounted_return=float(rewards.sum()), success=False,
     )
 
@@ -168,11 +169,13 @@ def currot_update_cost(preset: Preset, timed: int) -> dict[str, Any]:
         np.concatenate((curriculum.fail_returns, curriculum.success_buffer.returns)),
         lengthscale=0.3 * np.sqrt(settings.epsilon), rng=rng,
     )
-    queries = curriculum.particles[:, None, :] + rng.normal(0.0, np.sqrt(settings.epsilon) / 2, (settings.n_particles, 100, 2))
+    spread = np.sqrt(settings.epsilon) / 2
+    queries = curriculum.particles[:, None, :] + rng.normal(0.0, spread, (settings.n_particles, 100, 2))
     predict_s = [seconds(lambda: model.predict(queries)) for _ in range(max(3, timed // 2))]
     return {
         "n_particles": settings.n_particles, "n_update": settings.n_update, "warmup_updates": warm,
-        "success_buffer": int(curriculum.success_buffer.returns.shape[0]), "fail_buffer": int(curriculum.fail_returns.shape[0]),
+        "success_buffer": int(curriculum.success_buffer.returns.shape[0]),
+        "fail_buffer": int(curriculum.fail_returns.shape[0]),
         "threshold_reached": bool(curriculum.threshold_reached),
         "update_s": summary(update_s),
         "nadaraya_watson_candidates": {"queries": int(queries.shape[0] * queries.shape[1]),
@@ -261,7 +264,8 @@ def batched_vs_loop(preset: Preset, rounds: int, per_round: int, warmup: int) ->
         loop_s += lp
         ratios.append(float(np.median(lp) / np.median(b)))
     return {
-        "episode_steps": preset.max_episode_steps, "batched_ms": summary(batched_s, 1e3), "loop_ms": summary(loop_s, 1e3),
+        "episode_steps": preset.max_episode_steps,
+        "batched_ms": summary(batched_s, 1e3), "loop_ms": summary(loop_s, 1e3),
         "speedup_per_round": ratios, "speedup": summary(ratios),
     }
 

@@ -62,6 +62,9 @@ class PPOSettings:
     max_grad_norm: float = 0.5
     trunk: tuple[int, ...] = (128, 128, 128)
     shared_trunk: bool = True  # False: SB3 2.x's separate actor and critic networks of the same sizes
+    # SB3 2.x bootstraps the value at a time-limit truncation; False shows the learner a truncation as
+    # a termination (no bootstrap), as an on-policy learner without timeout handling does.
+    bootstrap_timeouts: bool = True
 
 
 @dataclass(frozen=True)

@@ -75,3 +75,14 @@ class ContextualRecorder(gym.Wrapper):
             undiscounted_return=float(rewards.sum()),
             success=success,
         )
+
+
+class TruncationAsTermination(gym.Wrapper):
+    """What the learner sees when timeouts are not bootstrapped: a time-limit end looks terminal.
+
+    Wraps the recorder from outside, so recorded episodes keep their true `dones`.
+    """
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated or truncated, False, info

@@ -16,7 +16,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 import student_worker.envs  # noqa: F401  (registers the environments)
 from protocol.presets import Preset
-from student_worker.contextual import ContextSource, ContextualRecorder, EpisodeSink
+from student_worker.contextual import ContextSource, ContextualRecorder, EpisodeSink, TruncationAsTermination
 from student_worker.evaluation import EvaluationResult, evaluate_policy_on_contexts
 from student_worker.learners import make_ppo, make_sac
 
@@ -76,8 +76,10 @@ class Student:
         self.preset = preset
         self.seeds = StudentSeeds.from_run_seed(seed)
         self.on_evaluation = on_evaluation
-        recorder = ContextualRecorder(gym.make(preset.env_id), next_context, on_episode, preset.gamma)
-        self.vec_env = DummyVecEnv([lambda: recorder])
+        env: gym.Env = ContextualRecorder(gym.make(preset.env_id), next_context, on_episode, preset.gamma)
+        if preset.learner == "ppo" and not preset.ppo.bootstrap_timeouts:
+            env = TruncationAsTermination(env)
+        self.vec_env = DummyVecEnv([lambda: env])
         total_steps = total_epochs * preset.epoch_steps
         self.model = LEARNERS[preset.learner](self.vec_env, preset, self.seeds.learner, total_steps)
         self.epoch = 0

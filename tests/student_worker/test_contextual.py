@@ -97,3 +97,20 @@ def test_recorder_without_sink():
     while not (terminated or truncated):
         _, _, terminated, truncated, info = recorder.step(np.zeros(2, dtype=np.float32))
     assert truncated and not terminated
+
+
+def test_truncation_as_termination_hides_the_time_limit_from_the_learner_only():
+    import gymnasium as gym
+
+    import student_worker.envs  # noqa: F401
+    from student_worker.contextual import ContextualRecorder, TruncationAsTermination
+
+    episodes = []
+    recorder = ContextualRecorder(gym.make("cpdrl/PointMass-v0"), lambda: np.array([0.0, 8.0]),
+                                  lambda c, e: episodes.append(e), gamma=0.95)
+    env = TruncationAsTermination(recorder)
+    env.reset(seed=0)
+    for _ in range(100):
+        _, _, terminated, truncated, _ = env.step(np.zeros(2))
+    assert terminated and not truncated  # the learner sees an end it cannot bootstrap past
+    assert episodes[0].length == 100 and not episodes[0].dones.any()  # the record keeps the truth
