@@ -1,6 +1,6 @@
 """The service's overhead: PPO + cp_drl on Point Mass in-process against a real teacher and worker.
 
-    python bench/overhead.py                   # writes bench/results/overhead.json (about 10 minutes)
+    python bench/overhead.py                   # writes bench/results/overhead.json (about 8 minutes)
     python bench/overhead.py --profile         # where the service's time goes (needs py-spy)
 
 Both sides run the same job (same seeds, so the same curriculum states, checked by their hashes) as
@@ -255,15 +255,15 @@ def compare(cpus: str, repeats: int, epochs: int, env_steps: int) -> dict[str, A
                 result = {**run(cpus, epochs, Path(tmp)), "loadavg_after": os.getloadavg()}
             result["steps_per_s"] = env_steps / result["train_s"]
             runs[side].append(result)
-            print(f"  cpus {cpus} {side:9s} {result['train_s']:6.2f} s {result['steps_per_s']:6.0f} steps/s", flush=True)
+            print(f"  cpus {cpus} {side}: {result['train_s']:.2f} s, {result['steps_per_s']:.0f} steps/s", flush=True)
     pairs = list(zip(runs["inprocess"], runs["service"]))
+    ratios = [i["train_s"] / s["train_s"] for i, s in pairs]
     speed = {side: [r["steps_per_s"] for r in rs] for side, rs in runs.items()}
     reference = runs["inprocess"][0]["state_hashes"]
     return {
         "cpus": cpus, "runs": runs,
         "steps_per_s": {side: summary(values) for side, values in speed.items()},
-        "ratio_per_pair": [i["train_s"] / s["train_s"] for i, s in pairs],
-        "ratio": summary([i["train_s"] / s["train_s"] for i, s in pairs]),
+        "ratio_per_pair": ratios, "ratio": summary(ratios),
         "ratio_of_medians": float(np.median(speed["service"]) / np.median(speed["inprocess"])),
         "ratio_training": summary(
             [(i["train_s"] - i["construction_s"]) / (s["train_s"] - i["construction_s"]) for i, s in pairs]
@@ -283,13 +283,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=4, help="pairs (in-process, service) per setting")
     parser.add_argument("--epochs", type=int, default=EPOCHS, help="PPO epochs (rollouts of 4096 steps) per run")
-    parser.add_argument("--out", default="overhead.json", help="file name under bench/results/")
+    parser.add_argument("--out", help="file name under bench/results/ (overhead.json, overhead_profile.json)")
     parser.add_argument("--profile", action="store_true", help="instead: one py-spy profiled service run "
                         "(pip install py-spy) -> bench/results/overhead_profile.json")
     args = parser.parse_args()
     info = machine()
     if args.profile:
-        print("wrote", write("overhead_profile.json", {"machine": info, "epochs": args.epochs, **profile(args.epochs)}))
+        result = {"machine": info, "epochs": args.epochs, **profile(args.epochs)}
+        print("wrote", write(args.out or "overhead_profile.json", result))
         return
     env_steps = args.epochs * POINT_MASS.ppo.n_steps  # SB3 collects exactly n_steps per epoch
     settings = {"pinned": compare("0", args.repeats, args.epochs, env_steps),
@@ -302,7 +303,7 @@ def main() -> None:
         "met": {"pinned_ge_0.95": pinned >= TARGET, "pinned_ge_0.97": pinned >= GOAL}, **settings,
     }
     print(json.dumps({"met": result["met"], **{k: v["ratio"] for k, v in settings.items()}}, indent=2))
-    print("wrote", write(args.out, result))
+    print("wrote", write(args.out or "overhead.json", result))
 
 
 if __name__ == "__main__":

@@ -88,7 +88,8 @@ def random_episode(preset: Preset, rng: np.random.Generator) -> Episode:
     rewards = rng.standard_normal(t)
     return Episode(
         context=preset.sample_initial(1, rng)[0], states=states[:-1],
-        actions=rng.uniform(-1, 1, (t, preset.action_dim)), rewards=rewards, next_states=states[1:], dones=np.zeros(t, dtype=bool),
+        actions=rng.uniform(-1, 1, (t, preset.action_dim)), rewards=rewards, next_states=states[1:],
+        dones=np.zeros(t, dtype=bool),
         discounted_return=float(rewards[0]), undiscounted_return=float(rewards.sum()), success=False,
     )
 
@@ -163,7 +164,8 @@ def currot_update_cost(preset: Preset, timed: int) -> dict[str, Any]:
         contexts = np.stack([curriculum.sample() for _ in range(settings.n_update)])
         returns = synthetic_returns(contexts, rng)
         update_s.append(seconds(lambda: curriculum.update_distribution(contexts, returns)))
-    # The performance model alone, on the update's largest query: n particles x 100 ball candidates.
+    # The performance model alone, on a query the size of the update's largest (n particles x 100
+    # ball candidates), drawn around the particles.
     model = NadarayaWatson(
         np.concatenate((curriculum.fail_contexts, curriculum.success_buffer.contexts)),
         np.concatenate((curriculum.fail_returns, curriculum.success_buffer.returns)),

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import torch
+from torch.utils.tensorboard import SummaryWriter
 
 from protocol.runspec import config_hash
 
@@ -161,12 +162,13 @@ class RunStore:
         self.evaluations = CsvLog(self.dir / "evaluations.csv")
         self.trace = CsvLog(self.dir / "trace.csv")
         self.particles = CsvLog(self.dir / "particles.csv")
-        self._tensorboard = None
+        # Made now, not at the first evaluation, where its start-up (~0.3 s) would stall the run.
+        self._tensorboard = SummaryWriter(str(self.dir / "tensorboard"))
 
     def log_metrics(self, row: dict[str, Any]) -> None:
         """One row per distribution update (CSV); its numbers also go to TensorBoard by episode count."""
         self.metrics.append(row)
-        writer = self._writer()
+        writer = self._tensorboard
         for name, value in row.items():
             if name != "episodes" and isinstance(value, (int, float)):
                 writer.add_scalar(name, value, row["episodes"])
@@ -174,7 +176,7 @@ class RunStore:
 
     def log_evaluation(self, row: dict[str, Any]) -> None:
         self.evaluations.append(row)
-        self._writer().add_scalar("eval/return", row["return"], row["env_steps"])
+        self._tensorboard.add_scalar("eval/return", row["return"], row["env_steps"])
 
     def save_checkpoint(self, state: dict[str, Any]) -> None:
         buffer = io.BytesIO()
@@ -196,14 +198,6 @@ class RunStore:
         self.metrics.keep(lambda row: int(row["episodes"]) <= episodes)
         self.particles.keep(lambda row: int(row["episodes"]) <= episodes)
 
-    def _writer(self):
-        if self._tensorboard is None:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self._tensorboard = SummaryWriter(str(self.dir / "tensorboard"))
-        return self._tensorboard
-
     def close(self) -> None:
         self.episodes.close()
-        if self._tensorboard is not None:
-            self._tensorboard.close()
+        self._tensorboard.close()

@@ -209,10 +209,15 @@ class TeacherService:
             log.warning("run %s: refused worker %s: %s", hello.run_id, hello.worker_id, welcome.reason)
 
     def _commit(self, run: HostedRun, outcome: Outcome) -> None:
-        """Durable first (log fsynced, trace and metrics written, checkpoint after an update), then answer:
-        a worker that holds its last ack knows the run directory is complete."""
+        """Durable before acknowledged (log fsynced, trace and metrics written, checkpoint after an
+        update): a worker that holds its last ack knows the run directory is complete. New contexts go
+        out before the fsync: they follow from the episodes deterministically, so a teacher that dies
+        before the fsync deals the very same contexts again after its resume."""
         for record in outcome.log_records:
             run.store.episodes.append(record)
+        if outcome.contexts and run.session.worker is not None:
+            batch = run.session.context_batch(outcome.contexts)
+            run.publisher(run.keys.contexts(run.session.worker)).put(to_bytes(batch))
         if outcome.log_records:
             run.store.episodes.sync()
         run.write_rows()
@@ -220,9 +225,6 @@ class TeacherService:
             run.store.save_checkpoint(run.session.state_dict())
         for worker, seqs in outcome.acks.items():
             run.publisher(run.keys.acks(worker)).put(to_bytes(_ack(run, worker, seqs)))
-        if outcome.contexts and run.session.worker is not None:
-            batch = run.session.context_batch(outcome.contexts)
-            run.publisher(run.keys.contexts(run.session.worker)).put(to_bytes(batch))
 
     def publish_status(self) -> None:
         for run in self.runs.values():
