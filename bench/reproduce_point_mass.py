@@ -36,6 +36,7 @@ PAPER = {  # ALGORITHM.md section 5 / the paper's Experiments section: mean ± 9
     "default": "(plot only)",
 }
 METHOD_ORDER = ("cp_drl", "currot", "random", "default")
+NOTES = Path(__file__).with_name("point_mass_notes.md")
 
 
 def read_csv_text(text: str) -> dict[str, np.ndarray]:
@@ -313,6 +314,8 @@ def write_page(runs: list[Run], out: Path) -> Path:
         *per_run_table(runs),
         "",
     ]
+    if NOTES.exists():  # the hand-written analysis, kept beside the script so a rerun keeps it
+        page += [NOTES.read_text()]
     path = out / "RESULTS.md"
     path.write_text("\n".join(page))
     return path
