@@ -1,4 +1,4 @@
-"""The command line: `cpdrl run | teacher | worker | router | plot`."""
+"""The command line: `cpdrl run | sweep | teacher | worker | router | status | plot`."""
 from __future__ import annotations
 
 import argparse
@@ -97,6 +97,40 @@ def cmd_worker(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_status(args: argparse.Namespace) -> int:
+    """Listen to a namespace's status messages for a few seconds and print the latest of each run."""
+    import time
+
+    from protocol.keys import NamespaceKeys
+    from protocol.messages import from_bytes, limits_for
+    from protocol.presets import get_preset
+    from protocol.zenoh_config import build_config, open_session
+
+    limits = limits_for(get_preset(args.preset))
+    latest: dict = {}
+    session = open_session(build_config("worker", connect=args.connect or [DEFAULT_ENDPOINT], config_file=args.zenoh_config))
+    try:
+        def keep(sample) -> None:
+            try:
+                status = from_bytes(sample.payload.to_bytes(), "status", limits)
+                latest[status.run_id] = status
+            except ValueError:
+                pass  # another preset's run, or a bad message: not this listener's business
+
+        subscriber = session.declare_subscriber(NamespaceKeys(args.namespace).status, keep)
+        time.sleep(args.seconds)
+        subscriber.undeclare()
+    finally:
+        session.close()
+    if not latest:
+        print(f"cpdrl status: no {args.preset} run reported in namespace {args.namespace!r} within {args.seconds:.0f} s")
+        return 1
+    for run_id, st in sorted(latest.items()):
+        print(f"{run_id:36s} epoch {st.epoch:4d}  episodes {st.episodes_applied:6d}  updates {st.updates:4d}  "
+              f"eval return {st.last_eval_return:6.2f}  W2 {st.w2_to_target:5.2f}  threshold {'open' if st.threshold_reached else 'closed'}")
+    return 0
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from cpdrl.plots import plot_job
 
@@ -156,6 +190,14 @@ def parser() -> argparse.ArgumentParser:
     worker.add_argument("--worker-id", help="default: <host>-<pid>")
     worker.add_argument("--lease-ms", type=int)
     worker.set_defaults(func=cmd_worker)
+
+    status = sub.add_parser("status", help="the runs a teacher is serving, from its status messages")
+    status.add_argument("--connect", action="append", help=f"teacher or router endpoint (default {DEFAULT_ENDPOINT})")
+    status.add_argument("--namespace", default=DEFAULT_NAMESPACE)
+    status.add_argument("--preset", default="point_mass")
+    status.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/zenoh/)")
+    status.add_argument("--seconds", type=float, default=3.0, help="how long to listen")
+    status.set_defaults(func=cmd_status)
 
     plot = sub.add_parser("plot", help="evaluation and curriculum plots of a job's run directories")
     plot.add_argument("out", help="the job's output directory")

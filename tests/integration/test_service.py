@@ -93,3 +93,17 @@ def test_a_killed_worker_is_noticed_and_its_contexts_taken_back(tmp_path):
     # The replacement has the same (stable) worker id: it numbers on from its spool, no gap, no repeat.
     assert len({r.worker_id for r in records}) == 1
     assert [r.seq for r in records] == list(range(len(records)))
+
+
+def test_cpdrl_status_lists_the_runs_a_teacher_serves(tmp_path):
+    import subprocess
+
+    from tests.service_helpers import cpdrl_command
+
+    job = tiny_job(tmp_path, methods=["currot", "random"])
+    endpoint = free_endpoint()
+    with teacher_process(job, endpoint, tmp_path):
+        out = subprocess.run(cpdrl_command("status", "--connect", endpoint, "--namespace", job.namespace, "--seconds", "3"),
+                             capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert all(spec.run_id in out.stdout for spec in job.runs())
