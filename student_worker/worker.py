@@ -137,7 +137,10 @@ class StudentWorker:
             if reply.ok is None:
                 reason = reply.err.payload.to_bytes().decode(errors="replace")
                 raise WorkerRefused(f"teacher refused run {self.keys.run_id}: {reason}")
-            welcome = from_bytes(reply.ok.payload.to_bytes(), "welcome", self.limits)
+            try:
+                welcome = from_bytes(reply.ok.payload.to_bytes(), "welcome", self.limits)
+            except ProtocolError as error:  # e.g. a teacher speaking another protocol version
+                raise WorkerRefused(f"cannot understand the teacher of run {self.keys.run_id}: {error}") from None
             if not welcome.accepted and "live worker" not in welcome.reason:
                 raise WorkerRefused(welcome.reason)
             return welcome
