@@ -25,6 +25,11 @@ def _names(text: str) -> list[str]:
     return [name for name in text.split(",") if name]
 
 
+def _connect(args: argparse.Namespace) -> list[str]:
+    """--connect, else the config file's endpoints, else the local teacher."""
+    return args.connect or ([] if args.zenoh_config else [DEFAULT_ENDPOINT])
+
+
 def _job_overrides(args: argparse.Namespace) -> dict:
     return {
         "methods": args.methods, "seeds": args.seeds, "workers": args.workers, "out": args.out,
@@ -88,7 +93,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
 
     try:
         serve_worker(
-            args.namespace, args.run, args.preset, args.connect or [DEFAULT_ENDPOINT], args.out,
+            args.namespace, args.run, args.preset, _connect(args), args.out,
             config_file=args.zenoh_config, lease_ms=args.lease_ms, worker_id=args.worker_id,
         )
     except WorkerRefused as refusal:
@@ -108,7 +113,7 @@ def cmd_status(args: argparse.Namespace) -> int:
 
     limits = limits_for(get_preset(args.preset))
     latest: dict = {}
-    session = open_session(build_config("worker", connect=args.connect or [DEFAULT_ENDPOINT], config_file=args.zenoh_config))
+    session = open_session(build_config("worker", connect=_connect(args), config_file=args.zenoh_config))
     try:
         def keep(sample) -> None:
             try:
@@ -207,6 +212,9 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    import zenoh
+
+    zenoh.init_log_from_env_or("error")  # Zenoh's own errors (e.g. a refused TLS handshake) reach stderr
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
