@@ -12,6 +12,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections import Counter, deque
 from pathlib import Path
@@ -98,31 +99,21 @@ class Launcher:
         limits = limits_for(get_preset(self.job.preset))
         next_progress = time.monotonic() + PROGRESS_EVERY_S
         print(f"cpdrl: teacher on {self.endpoint}, {len(self.specs)} runs, {self.job.workers} side by side, out {self.out}")
+        interrupted = threading.Event()  # set by Ctrl-C / SIGTERM; checked before anything else
+        previous = {sig: signal.signal(sig, lambda *_: interrupted.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
-            while pending or self.workers:
+            while (pending or self.workers) and not interrupted.is_set():
                 if self.teacher.poll() is not None:
-                    raise RuntimeError(f"the teacher exited with code {self.teacher.returncode}")
+                    if interrupted.wait(0.5):  # the teacher got the same Ctrl-C first
+                        break
+                    print(f"cpdrl: the teacher exited with code {self.teacher.returncode}; stopping", file=sys.stderr)
+                    return 1
                 while pending and len(self.workers) < self.job.workers:
                     run_id = pending.popleft()
                     self.started[run_id] = time.monotonic()
                     self.workers[run_id] = subprocess.Popen(self.worker_command(self.specs[run_id]))
-                for run_id, process in list(self.workers.items()):
-                    code = process.poll()
-                    if code is None:
-                        continue
-                    del self.workers[run_id]
-                    if code == 0:
-                        self.finished.append(run_id)
-                        wall = time.monotonic() - self.started[run_id]
-                        print(f"cpdrl: {run_id} finished in {wall / 60:.1f} min")
-                        if self.results is not None:
-                            print(f"cpdrl: record written to {export_record(self.out / run_id, self.results, wall)}")
-                    elif self.restarts[run_id] < MAX_RESTARTS:
-                        self.restarts[run_id] += 1
-                        print(f"cpdrl: worker of {run_id} exited with {code}; starting a new one")
-                        self.workers[run_id] = subprocess.Popen(self.worker_command(self.specs[run_id]))
-                    else:
-                        raise RuntimeError(f"{run_id}: worker failed {MAX_RESTARTS} times")
+                if not self._reap_workers(interrupted):
+                    return 1
                 while not statuses.empty():
                     try:
                         status = from_bytes(statuses.get_nowait(), "status", limits)
@@ -132,16 +123,42 @@ class Launcher:
                 if time.monotonic() >= next_progress:
                     self.print_progress()
                     next_progress = time.monotonic() + PROGRESS_EVERY_S
-                time.sleep(0.2)
+                interrupted.wait(0.2)
+            if interrupted.is_set():
+                print("cpdrl: interrupted; stopping the workers and the teacher (checkpoints are written)")
+                return 130
             self.print_progress()
             return 0
-        except KeyboardInterrupt:
-            print("cpdrl: interrupted; stopping the workers and the teacher (checkpoints are written)")
-            return 130
         finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
             subscriber.undeclare()
             session.close()
             self.stop()
+
+    def _reap_workers(self, interrupted: threading.Event) -> bool:
+        """Record finished runs and restart dead workers; False once a run has failed too often."""
+        for run_id, process in list(self.workers.items()):
+            code = process.poll()
+            if code is None:
+                continue
+            del self.workers[run_id]
+            if code == 0:
+                self.finished.append(run_id)
+                wall = time.monotonic() - self.started[run_id]
+                print(f"cpdrl: {run_id} finished in {wall / 60:.1f} min")
+                if self.results is not None:
+                    print(f"cpdrl: record written to {export_record(self.out / run_id, self.results, wall)}")
+            elif interrupted.is_set():
+                continue  # it got the Ctrl-C too: not a crash to repair
+            elif self.restarts[run_id] < MAX_RESTARTS:
+                self.restarts[run_id] += 1
+                print(f"cpdrl: worker of {run_id} exited with {code}; starting a new one")
+                self.workers[run_id] = subprocess.Popen(self.worker_command(self.specs[run_id]))
+            else:
+                print(f"cpdrl: {run_id}: its worker failed {MAX_RESTARTS + 1} times; stopping", file=sys.stderr)
+                return False
+        return True
 
     def print_progress(self) -> None:
         """One line per run in training; the others are counted."""
