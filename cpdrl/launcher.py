@@ -6,7 +6,6 @@ dies is started again for its run. Progress comes from the teacher's status mess
 from __future__ import annotations
 
 import json
-import os
 import queue
 import signal
 import socket

@@ -342,7 +342,7 @@ def _headroom(size: int) -> int:
 def limits_for(preset: Preset) -> Limits:
     """Limits of a preset: episodes sized from a maximum-length episode, status from its particle count."""
     name, big = "x" * MAX_NAME_LEN, INT64_MAX
-    t, s, a, d = preset.max_episode_steps, preset.state_dim, preset.action_dim, preset.context_space.dim
+    t, s, a = preset.max_episode_steps, preset.state_dim, preset.action_dim
     episode = EpisodeMessage(name, name, big, big, big, preset.context_space.lb, np.zeros((t, s)),
                              np.zeros((t, a)), np.zeros(t), np.zeros((t, s)), np.zeros(t, bool), 0.0, 0.0, True)
     status = Status(name, big, big, big, big, 0.0, True,

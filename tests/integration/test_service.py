@@ -6,8 +6,6 @@ import time
 import numpy as np
 import pytest
 
-from protocol.keys import RunKeys
-from protocol.messages import from_bytes, limits_for
 from protocol.presets import POINT_MASS
 from student_worker.scripted import ScriptedStudent
 from teacher_service.curricula.baselines import Sequence

@@ -102,7 +102,6 @@ def test_recorder_without_sink():
 def test_truncation_as_termination_hides_the_time_limit_from_the_learner_only():
     import gymnasium as gym
 
-    import student_worker.envs  # noqa: F401
     from student_worker.contextual import ContextualRecorder, TruncationAsTermination
 
     episodes = []
