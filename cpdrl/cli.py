@@ -1,4 +1,4 @@
-"""The command line: `cpdrl run | sweep | teacher | worker | router | status | plot`."""
+"""The command line: `cpdrl run | sweep | teacher | worker | router | status | eval | plot`."""
 from __future__ import annotations
 
 import argparse
@@ -136,6 +136,18 @@ def cmd_status(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_eval(args: argparse.Namespace) -> int:
+    from cpdrl.evaluate import evaluate_run
+
+    spec, result = evaluate_run(Path(args.run_dir), args.episodes, args.seed)
+    print(
+        f"{spec.run_id}: {result.discounted_returns.shape[0]} episodes, mean discounted return "
+        f"{result.mean_discounted:.3f}, mean undiscounted return {result.undiscounted_returns.mean():.2f}, "
+        f"success {result.successes.mean():.0%}"
+    )
+    return 0
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from cpdrl.plots import plot_job
 
@@ -203,6 +215,12 @@ def parser() -> argparse.ArgumentParser:
     status.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/zenoh/)")
     status.add_argument("--seconds", type=float, default=3.0, help="how long to listen")
     status.set_defaults(func=cmd_status)
+
+    evaluate = sub.add_parser("eval", help="a run's latest student checkpoint on its preset's evaluation contexts")
+    evaluate.add_argument("run_dir", help="e.g. runs/point_mass/point_mass-cp_drl-s1")
+    evaluate.add_argument("--episodes", type=int, help="default: the preset's evaluation size")
+    evaluate.add_argument("--seed", type=int, default=0, help="seed of the evaluation contexts and episodes")
+    evaluate.set_defaults(func=cmd_eval)
 
     plot = sub.add_parser("plot", help="evaluation and curriculum plots of a job's run directories")
     plot.add_argument("out", help="the job's output directory")
