@@ -37,7 +37,8 @@ def export_record(run_dir: Path, results: Path, wall_time_s: float) -> Path:
     target = results / run_dir.name
     target.mkdir(parents=True, exist_ok=True)
     for name in ("config.json", "metrics.csv", "evaluations.csv"):
-        shutil.copyfile(run_dir / name, target / name)
+        if (run_dir / name).exists():  # a curriculum that never reports writes no metrics.csv
+            shutil.copyfile(run_dir / name, target / name)
     for name in ("trace.csv", "particles.csv"):
         if (run_dir / name).exists():
             with open(run_dir / name, "rb") as source, gzip.GzipFile(target / f"{name}.gz", "wb", mtime=0) as sink:

@@ -126,7 +126,7 @@ class RunSession:
             self.counts["rejected_context_mismatch"] += 1
             return Outcome()
         self.next_seq[worker] += 1
-        version = self.curriculum.version
+        version, reports = self.curriculum.version, self.curriculum.reports
         new = self.dealer.apply(message.to_episode())
         del self.outstanding[message.context_id]
         self.completed.add(message.context_id)
@@ -135,10 +135,10 @@ class RunSession:
         self.counts["episodes_applied"] += 1
         self.trace_rows.append(self.trace_row(message))
         updated = self.curriculum.version != version
-        if updated:
+        if self.curriculum.reports != reports:  # CURROT's updates; a fixed distribution's windows
             self.update_rows.append(self.update_row())
-            if self.curriculum.version % PARTICLE_SNAPSHOT_EVERY == 1:
-                self.particle_rows += self.particle_snapshot()
+        if updated and self.curriculum.version % PARTICLE_SNAPSHOT_EVERY == 1:
+            self.particle_rows += self.particle_snapshot()
         record = raw if raw is not None else to_bytes(message)
         sends = [new] if self.worker is not None else []
         return Outcome([record], {worker: [message.seq]}, sends, updated)

@@ -19,6 +19,11 @@ class Curriculum(ABC):
 
     version: int = 0
 
+    @property
+    def reports(self) -> int:
+        """How many times its metrics were renewed (a metrics row each); CURROT: at every update."""
+        return self.version
+
     @abstractmethod
     def sample(self) -> np.ndarray:
         """Draw one context, shape [d]."""

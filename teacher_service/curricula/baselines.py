@@ -22,6 +22,7 @@ class FixedDistribution(Curriculum):
         self.window = preset.currot.n_update
         self.version = 0
         self.episodes = 0
+        self.windows = 0
         self.window_contexts: list[np.ndarray] = []
         self.window_returns: list[float] = []
         self._metrics: dict[str, float] = {}
@@ -42,6 +43,11 @@ class FixedDistribution(Curriculum):
                 "curriculum/batch_mean_return": float(np.mean(self.window_returns)),
             }
             self.window_contexts, self.window_returns = [], []
+            self.windows += 1
+
+    @property
+    def reports(self) -> int:
+        return self.windows
 
     def contexts_in_use(self) -> np.ndarray:
         return np.stack(self.window_contexts)
@@ -52,6 +58,7 @@ class FixedDistribution(Curriculum):
     def state_dict(self) -> dict[str, Any]:
         return {
             "episodes": self.episodes,
+            "windows": self.windows,
             "window_contexts": [c.copy() for c in self.window_contexts],
             "window_returns": list(self.window_returns),
             "rng": self.rng.bit_generator.state,
@@ -61,6 +68,7 @@ class FixedDistribution(Curriculum):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.episodes = int(state["episodes"])
+        self.windows = int(state["windows"])
         self.window_contexts = [np.array(c, dtype=np.float64) for c in state["window_contexts"]]
         self.window_returns = [float(r) for r in state["window_returns"]]
         self.rng.bit_generator.state = state["rng"]

@@ -65,6 +65,9 @@ def test_known_answer_every_context_comes_back_once_to_its_own_run(tmp_path):
             np.testing.assert_array_equal(context, Sequence.context_of(i, space.lb, space.ub))
         records = read_log_records(tmp_path / "runs" / run_id)
         assert sorted(r.context_id for r in records) == list(range(per_run))
+        # A fixed distribution reports every n_update episodes too (a sweep's record needs metrics.csv).
+        metrics = (tmp_path / "runs" / run_id / "metrics.csv").read_text().splitlines()
+        assert len(metrics) - 1 == per_run // POINT_MASS.currot.n_update
 
 
 def test_a_killed_worker_is_noticed_and_its_contexts_taken_back(tmp_path):
