@@ -6,6 +6,7 @@ import time
 
 import pytest
 
+from teacher_service.run_store import EpisodeLog
 from tests.service_helpers import free_endpoint, read_log_records, teacher_process, tiny_job, wait_until, worker_process
 
 pytestmark = pytest.mark.slow
@@ -20,29 +21,48 @@ def check_exactly_once(run_dir) -> list:
     return records
 
 
+def applied_count(run_dir) -> int:
+    return sum(1 for _ in EpisodeLog.read(run_dir / "episodes.log"))
+
+
+def joins(worker_log) -> int:
+    return worker_log.read_text().count("joined run") if worker_log.exists() else 0
+
+
 def test_a_worker_killed_ten_times_loses_nothing(tmp_path):
     job = tiny_job(tmp_path, methods=["currot"], epochs=5, curriculum={"currot": {"n_update": 10}})
     spec = job.runs()[0]
     run_dir = tmp_path / "runs" / spec.run_id
     endpoint = free_endpoint()
     rng = random.Random(0)
+    # Kill moments are points in the run's progress, not in wall time, so a fast machine cannot finish
+    # the run first: 5 epochs of 1024 steps are at least 52 episodes of at most 100 steps, and the log
+    # only grows, since the teacher keeps what a killed worker sent. Every second kill lands in the
+    # restarted worker's start-up; the others once it has joined and the log has reached the target,
+    # with jitter into training, updates and checkpoints.
+    targets = sorted(rng.sample(range(2, 48), 10))
+    worker_log = tmp_path / f"worker-{spec.run_id}.log"
     kills = 0
     with teacher_process(job, endpoint, tmp_path) as teacher:
-        worker = worker_process(job, spec.run_id, endpoint, tmp_path)
-        while kills < 10:
-            time.sleep(rng.uniform(3.0, 7.0))  # a worker needs ~3 s to start: kill it at any point after
-            if worker.poll() is not None:
-                break
+        joins_before, worker = 0, worker_process(job, spec.run_id, endpoint, tmp_path)
+        for kill, target in enumerate(targets):
+            if kill % 2:
+                time.sleep(rng.uniform(0.0, 2.0))
+            else:
+                wait_until(lambda: (joins(worker_log) > joins_before and applied_count(run_dir) >= target)
+                           or worker.poll() is not None, timeout=180, what=f"{target} applied episodes")
+                time.sleep(rng.uniform(0.0, 0.5))
+            assert worker.poll() is None, f"the run ended before kill {kills + 1}"
             worker.send_signal(signal.SIGKILL)
             worker.wait()
             kills += 1
-            worker = worker_process(job, spec.run_id, endpoint, tmp_path)
-        assert worker.wait(timeout=300) == 0, (tmp_path / f"worker-{spec.run_id}.log").read_text()[-3000:]
+            joins_before, worker = joins(worker_log), worker_process(job, spec.run_id, endpoint, tmp_path)
+        assert worker.wait(timeout=300) == 0, worker_log.read_text()[-3000:]
         assert teacher.poll() is None
     assert kills == 10
     records = check_exactly_once(run_dir)
-    assert len(records) > 0
-    assert "resumed the learner" in (tmp_path / f"worker-{spec.run_id}.log").read_text()
+    assert len(records) > targets[-1]
+    assert "resumed the learner" in worker_log.read_text()
 
 
 def test_a_teacher_frozen_past_its_lease_loses_nothing(tmp_path):
