@@ -12,6 +12,7 @@ from typing import Callable
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 import student_worker.envs  # noqa: F401  (registers the environments)
@@ -38,6 +39,13 @@ def _sac(env: VecEnv, preset: Preset, seed: int, total_steps: int) -> BaseAlgori
 
 
 LEARNERS: dict[str, LearnerFactory] = {"ppo": _ppo, "sac": _sac}
+
+
+def silenced(model: BaseAlgorithm) -> BaseAlgorithm:
+    """A logger that writes nowhere: without one, every `learn()` call makes SB3 create an empty
+    SB3-<timestamp> folder in the temporary directory (one per epoch per run)."""
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 @dataclass(frozen=True)
@@ -81,12 +89,12 @@ class Student:
             env = TruncationAsTermination(env)
         self.vec_env = DummyVecEnv([lambda: env])
         total_steps = total_epochs * preset.epoch_steps
-        self.model = LEARNERS[preset.learner](self.vec_env, preset, self.seeds.learner, total_steps)
+        self.model = silenced(LEARNERS[preset.learner](self.vec_env, preset, self.seeds.learner, total_steps))
         self.epoch = 0
 
     def restore(self, model_path: Path, epoch: int) -> None:
         """Continue from a checkpoint taken after `epoch` epochs (SAC's replay buffer is not in it)."""
-        self.model = type(self.model).load(model_path, env=self.vec_env, device="cpu")
+        self.model = silenced(type(self.model).load(model_path, env=self.vec_env, device="cpu"))
         self.epoch = epoch
 
     def evaluate(self, epoch: int) -> EvaluationResult:
