@@ -40,6 +40,10 @@ class CPDRLSettings:
     vae_prediction: str = "sample"  # "sample": decoder(mu + sigma * noise); "mean": decoder(mu)
     alignment: str = "paper"  # "paper": (s_t, a_t) -> s_{t+1}, r_t; "reference": the off-by-one of 2.3
     report_one_step_episodes: bool = True  # the reference never reports Point Mass episodes of length 1
+    # Which bonus a context is ranked with (a control of issue 4, not in the paper): "own" (the paper);
+    # "shuffled", another episode's of the same update batch (the bonus's level without its link to
+    # the context); "batch_mean", the batch's mean (CURROT with delta lowered by the running mean bonus).
+    bonus_pairing: str = "own"
     state_latent: int = 32
     action_latent: int = 16
     transition_hidden: int = 32

@@ -14,6 +14,7 @@ from teacher_service.curricula.currot import Currot, currot_settings
 from teacher_service.ensembles import CausalEnsembles
 
 COMPONENTS = ("state", "action", "transition", "reward")
+BONUS_PAIRINGS = ("own", "shuffled", "batch_mean")
 
 
 def causal_misalignment(disagreements: dict[str, float], settings: CPDRLSettings) -> float:
@@ -33,6 +34,8 @@ class CPDRL(Currot):
         unknown = set(cp_drl.weights) ^ set(COMPONENTS)
         if unknown:
             raise ValueError(f"cp_drl.weights must name exactly {COMPONENTS}, got {sorted(cp_drl.weights)}")
+        if cp_drl.bonus_pairing not in BONUS_PAIRINGS:
+            raise ValueError(f"cp_drl.bonus_pairing must be one of {BONUS_PAIRINGS}, not {cp_drl.bonus_pairing!r}")
         self.cp_drl = cp_drl
         generator = torch.Generator().manual_seed(self.torch_seed)
         self.ensembles = CausalEnsembles(preset.state_dim, preset.action_dim, cp_drl, generator)
@@ -54,11 +57,21 @@ class CPDRL(Currot):
         return super().performance(episode) + bonus
 
     def update_distribution(self, contexts: np.ndarray, returns: np.ndarray) -> None:
+        if self.cp_drl.bonus_pairing != "own":
+            returns = self.reassigned_bonus(returns)
         super().update_distribution(contexts, returns)
         self._metrics["cp_drl/causal_misalignment"] = float(np.mean(self.batch_bonus))
         for c in COMPONENTS:
             self._metrics[f"cp_drl/disagreement_{c}"] = float(np.mean([d[c] for d in self.batch_disagreements]))
         self.batch_bonus, self.batch_disagreements = [], []
+
+    def reassigned_bonus(self, returns: np.ndarray) -> np.ndarray:
+        """R + another bonus of the batch in place of each context's own R + CM (the controls)."""
+        bonus = np.array(self.batch_bonus)
+        assert bonus.shape == returns.shape, "one bonus per reported episode of the batch"
+        if self.cp_drl.bonus_pairing == "shuffled":
+            return returns - bonus + bonus[self.rng.permutation(bonus.size)]
+        return returns - bonus + bonus.mean()
 
     def state_dict(self) -> dict[str, Any]:
         return {

@@ -73,7 +73,13 @@ def test_sac_presets_keep_their_epoch_and_take_sac_overrides():
         RunSpec("st-3", "stump_tracks_trivial", "cp_drl", 1, 2, sac={"tau_x": 1})
 
 
-def test_every_shipped_config_loads():
-    for path in sorted((ROOT / "configs").glob("*.toml")):
+def test_every_shipped_config_loads_and_builds_its_curricula():
+    from teacher_service.curricula import make_curriculum
+
+    paths = sorted((ROOT / "configs").rglob("*.toml"))
+    assert any(p.parent.name == "point_mass_investigation" for p in paths)
+    for path in paths:
         job = load_job(path)
         assert job.runs(), path
+        for spec in job.runs()[:2]:
+            make_curriculum(spec.method, spec.resolved_preset(), spec.seed, **spec.curriculum)

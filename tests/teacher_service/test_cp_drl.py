@@ -76,3 +76,34 @@ def test_state_round_trip_continues_bit_for_bit_through_updates():
         restored.update(episode)
     assert original.version == restored.version == 5
     assert state_digest(restored.state_dict()) == state_digest(original.state_dict())
+
+
+
+@pytest.mark.parametrize("pairing", ["own", "shuffled", "batch_mean"])
+def test_bonus_pairing_controls_keep_the_bonus_level_and_drop_its_link_to_the_context(pairing, monkeypatch):
+    from teacher_service.curricula.currot import Currot
+
+    seen = []  # (the batch's own bonuses, what the CURROT update received)
+    monkeypatch.setattr(Currot, "update_distribution", lambda self, c, r: seen.append((np.array(self.batch_bonus), r)))
+    curriculum = make_curriculum("cp_drl", POINT_MASS, seed=0, n_update=8, bonus_pairing=pairing)
+    rng = np.random.default_rng(2)
+    plain = []
+    for _ in range(8):
+        episode = random_episode(rng, curriculum.sample(), t=int(rng.integers(2, 30)))
+        plain.append(episode.discounted_return)
+        curriculum.update(episode)
+    ((bonus, received),) = seen
+    given = received - np.array(plain)
+    if pairing == "own":
+        np.testing.assert_allclose(given, bonus, rtol=1e-9)
+    elif pairing == "shuffled":
+        np.testing.assert_allclose(np.sort(given), np.sort(bonus), rtol=1e-9)
+        assert not np.allclose(given, bonus)
+    else:
+        np.testing.assert_allclose(given, np.full(8, bonus.mean()), rtol=1e-9)
+    assert np.ptp(bonus) > 0
+
+
+def test_unknown_bonus_pairing_is_refused():
+    with pytest.raises(ValueError, match="bonus_pairing"):
+        make_curriculum("cp_drl", POINT_MASS, seed=0, bonus_pairing="random")
