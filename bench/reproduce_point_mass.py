@@ -1,10 +1,12 @@
-"""Point Mass reproduction report: reads the run records in results/point_mass/ and writes
-docs/RESULTS.md and its figures in docs/figures/.
+"""Point Mass reproduction report: reads the run records in results/point_mass/ (and the
+investigation's in results/point_mass_investigation/<variant>/) and writes docs/RESULTS.md and its
+figures in docs/figures/.
 
     python bench/reproduce_point_mass.py [--results results/point_mass] [--out docs]
 
-The records come from `cpdrl sweep configs/point_mass_paper.toml ...` (see the README); this script
-only reads them, so the figures and the table can be redone from a fresh clone.
+The records come from `cpdrl sweep configs/point_mass_paper.toml ...` and `cpdrl sweep
+configs/point_mass_investigation/<variant>.toml ...` (see the README); this script only reads them, so
+the figures and the tables can be redone from a fresh clone.
 """
 from __future__ import annotations
 
@@ -37,6 +39,16 @@ PAPER = {  # ALGORITHM.md section 5 / the paper's Experiments section: mean ± 9
 }
 METHOD_ORDER = ("cp_drl", "currot", "random", "default")
 NOTES = Path(__file__).with_name("point_mass_notes.md")
+INVESTIGATION = Path("results/point_mass_investigation")
+PLATEAU_EPOCHS = (75, 95)  # the investigation's 100-epoch runs: past the plateau of the 200-epoch curves
+VARIANTS = {  # what each configs/point_mass_investigation/<variant>.toml changes
+    "bootstrap_off": "PPO does not bootstrap at the time limit (`[ppo] bootstrap_timeouts = false`)",
+    "cm_shuffled": "CP-DRL ranks each context with another episode's bonus of its batch (`bonus_pairing = \"shuffled\"`)",
+    "cm_batch_mean": "CP-DRL ranks every context with the batch's mean bonus, i.e. CURROT with δ lowered by the running mean bonus (`bonus_pairing = \"batch_mean\"`)",
+    "n_update_20": "a teacher update every 20 episodes instead of 40 (`n_update = 20`)",
+    "alignment_reference": "the reference code's off-by-one alignment of the causal models (`alignment = \"reference\"`)",
+    "separate_networks": "SB3 2.x's separate actor and critic instead of the shared trunk (`[ppo] shared_trunk = false`)",
+}
 
 
 def read_csv_text(text: str) -> dict[str, np.ndarray]:
@@ -277,7 +289,47 @@ def per_run_table(runs: list[Run]) -> list[str]:
     return lines
 
 
-def write_page(runs: list[Run], out: Path) -> Path:
+def plateau_mean(run: Run) -> float:
+    epochs = np.arange(PLATEAU_EPOCHS[0], PLATEAU_EPOCHS[1] + 1, 5)
+    return float(np.nanmean(run.returns_at(epochs)))
+
+
+def investigation_table(baseline: list[Run], root: Path) -> list[str]:
+    """Each variant against the project defaults over the same epochs: the same seeds, and all seeds."""
+    variants = [(name, load_runs(root / name)) for name in VARIANTS if (root / name).is_dir()]
+    variants = [(name, runs) for name, runs in variants if runs]
+    if not variants:
+        return ["(No investigation records yet: `results/point_mass_investigation/` is empty.)"]
+    lo, hi = PLATEAU_EPOCHS
+    default = by_method(baseline)
+    lines = [
+        f"| variant | method | seeds | mean return, epochs {lo}–{hi} | defaults, same seeds | defaults, all seeds "
+        "| first epoch ≥ 5 (median; never) | gate opened (median epoch) | mean CM bonus |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, runs in variants:
+        for method, group in by_method(runs).items():
+            seeds = {r.seed for r in group}
+            reference = default.get(method, [])
+            same = np.array([plateau_mean(r) for r in reference if r.seed in seeds])
+            everyone = np.array([plateau_mean(r) for r in reference])
+            firsts = np.array([r.first_epoch_reaching(RETURN_MARK) for r in group])
+            reached = firsts[np.isfinite(firsts)]
+            first = f"{np.median(reached):.0f}; {int(np.sum(~np.isfinite(firsts)))}" if reached.size else f"–; {len(group)}"
+            gates = np.array([r.threshold_epoch() for r in group])
+            gate = f"{np.nanmedian(gates):.0f}" if np.isfinite(gates).any() else "–"
+            bonus = [np.mean(r.metrics["cp_drl/causal_misalignment"]) for r in group if "cp_drl/causal_misalignment" in r.metrics]
+            lines.append(
+                f"| {name} | {method} | {','.join(str(s) for s in sorted(seeds))} "
+                f"| {fmt(*t_interval(np.array([plateau_mean(r) for r in group])))} "
+                f"| {fmt(*t_interval(same))} | {fmt(*t_interval(everyone))} | {first} | {gate} "
+                f"| {f'{np.mean(bonus):.2f}' if bonus else '–'} |"
+            )
+    lines += ["", *[f"- `{name}`: {VARIANTS[name]}." for name, _ in variants]]
+    return lines
+
+
+def write_page(runs: list[Run], out: Path, investigation: Path = INVESTIGATION) -> Path:
     figures = out / "figures"
     figures.mkdir(parents=True, exist_ok=True)
     groups = by_method(runs)
@@ -312,6 +364,16 @@ def write_page(runs: list[Run], out: Path) -> Path:
         "## Per run",
         "",
         *per_run_table(runs),
+        "",
+        "## Investigation: what changes the scores",
+        "",
+        f"Generated from the records in `{investigation}/<variant>/`, made by `cpdrl sweep",
+        "configs/point_mass_investigation/<variant>.toml --results results/point_mass_investigation/<variant>`:",
+        f"100 epochs each (the 200-epoch curves above plateau by epoch 75), seeds 1–3, compared with the",
+        f"project defaults' 200-epoch records over the same epochs {PLATEAU_EPOCHS[0]}–{PLATEAU_EPOCHS[1]}"
+        " (per seed, the mean of the five evaluations; then mean and 95 % t-interval over seeds).",
+        "",
+        *investigation_table(runs, investigation),
         "",
     ]
     if NOTES.exists():  # the hand-written analysis, kept beside the script so a rerun keeps it

@@ -41,7 +41,8 @@ class _Checker:
         self.preset = preset
         self.dims: dict[str, int] = {}
         self.fixed = {"d": preset.context_space.dim, "s": preset.state_dim, "a": preset.action_dim}
-        self.ranges = {"T": (1, preset.max_episode_steps), "n": (1, None), "m": (1, None), "p": (0, None)}
+        self.ranges = {"T": (1, preset.max_episode_steps), "n": (1, None), "m": (1, None), "p": (0, None),
+                       "k": (0, None), "e": (0, None)}
 
 
 # --- field specs ---------------------------------------------------------------------------------
@@ -180,6 +181,8 @@ class Array:
 
     def wire(self, value: Any) -> Any:
         array = np.asarray(value)
+        if array.size == 0:  # an empty list has no dtype of its own
+            array = array.astype(self.dtypes[0])
         if array.dtype not in self.dtypes and np.can_cast(array.dtype, self.dtypes[0], "same_kind"):
             array = array.astype(self.dtypes[0])
         return array
@@ -267,12 +270,14 @@ class EpisodeMessage:
 
 @dataclass(eq=False)
 class Ack:
-    """Teacher -> worker: these sequence numbers are durable on the teacher; the worker may forget them."""
+    """Teacher -> worker: these episode sequence numbers and the evaluations of these epochs are
+    durable on the teacher; the worker may forget them."""
 
     kind: ClassVar[str] = "ack"
     run_id: str = _f(Name())
     worker_id: str = _f(Name())
-    seqs: np.ndarray = _f(Array(I64, ("n",), nonneg=True))
+    seqs: np.ndarray = _f(Array(I64, ("k",), nonneg=True))  # may be empty when only evaluations are acked
+    eval_epochs: np.ndarray = _f(Array(I64, ("e",), nonneg=True))
     version: int = _version()
 
 

@@ -110,6 +110,9 @@ class Preset:
     epoch_steps: int = 4096
     epochs: int = 200
     eval_every: int = 5  # epochs between evaluations, starting at epoch 0
+    # Also evaluate the policy of the last epoch's end: the BW protocol tests at every epoch end; the
+    # Point Mass one stops at the checkpoint of epoch 195 (ALGORITHM.md 3.4, 4.4).
+    eval_at_end: bool = False
     eval_episodes: int = 100
     eval_deterministic: bool = False
     eval_return_kind: str = "discounted"
@@ -204,6 +207,7 @@ def _stump_tracks(name: str, height: tuple[float, float]) -> Preset:
         epoch_steps=50_000,  # the paper's epoch (the reference command runs 5e5)
         epochs=40,
         eval_every=1,
+        eval_at_end=True,
         eval_episodes=100,
         eval_deterministic=True,
         eval_return_kind="undiscounted",

@@ -111,10 +111,16 @@ class Student:
         )
 
     def train(self, until_epoch: int) -> None:
-        """Train until `until_epoch` epochs are done (from wherever a restore left the student)."""
+        """Train until `until_epoch` epochs are done (from wherever a restore left the student), then,
+        with `eval_at_end`, evaluate the final policy (a restart after it evaluates it again)."""
         while self.epoch < until_epoch:
-            if self.epoch % self.preset.eval_every == 0 and self.on_evaluation is not None:
-                result = self.evaluate(self.epoch)
-                self.on_evaluation(self.epoch, self.model.num_timesteps, result)
+            if self.epoch % self.preset.eval_every == 0:
+                self._report_evaluation()
             self.model.learn(self.preset.epoch_steps, reset_num_timesteps=False)
             self.epoch += 1
+        if self.preset.eval_at_end:
+            self._report_evaluation()
+
+    def _report_evaluation(self) -> None:
+        if self.on_evaluation is not None:
+            self.on_evaluation(self.epoch, self.model.num_timesteps, self.evaluate(self.epoch))

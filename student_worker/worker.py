@@ -1,7 +1,9 @@
 """The student worker process: joins one run over Zenoh and trains its learner on the contexts it is dealt.
 
-Episodes are published reliably with congestion control BLOCK and kept until the teacher acknowledges
-them; unacknowledged ones are sent again after a while and whenever the teacher's token reappears.
+Episodes and evaluations are published reliably with congestion control BLOCK and kept until the
+teacher acknowledges them; unacknowledged ones are sent again after a while and whenever the teacher's
+token reappears. Episodes are also spooled to disk; an evaluation lost with its worker is made again,
+since a restarted worker evaluates its checkpoint's epoch again.
 Zenoh callbacks only enqueue; everything else happens on the training thread.
 """
 from __future__ import annotations
@@ -93,7 +95,8 @@ class StudentWorker:
         self.inbox: queue.Queue[tuple[str, Any]] = queue.Queue()
         self.contexts: deque[tuple[int, np.ndarray, int]] = deque()
         self.seen_context_ids: set[int] = set()
-        self.unacked: dict[int, _Unacked] = {}
+        self.unacked: dict[int, _Unacked] = {}  # episodes by seq
+        self.unacked_evals: dict[int, _Unacked] = {}  # evaluations by epoch
         self.seq = 0
         self.current: tuple[int, int] | None = None  # (context_id, distribution version) of the episode in progress
         self.acked_total = 0
@@ -172,7 +175,9 @@ class StudentWorker:
             self.keys.run_id, self.worker_id, epoch, env_steps,
             result.discounted_returns, result.undiscounted_returns, result.successes,
         )
-        self.evaluations.put(to_bytes(message))
+        payload = to_bytes(message)
+        self.unacked_evals[epoch] = _Unacked(payload, time.monotonic())
+        self.evaluations.put(payload)
         self.checkpoint()
 
     # -- the inbox -------------------------------------------------------------------------------
@@ -189,9 +194,10 @@ class StudentWorker:
             except queue.Empty:
                 item = None
         now = time.monotonic()
-        for entry in self.unacked.values():
-            if now - entry.sent_at > RESEND_AFTER_S:
-                self._resend(entry, now)
+        for entries, publisher in ((self.unacked, self.episodes), (self.unacked_evals, self.evaluations)):
+            for entry in entries.values():
+                if now - entry.sent_at > RESEND_AFTER_S:
+                    self._resend(entry, now, publisher)
 
     def _handle(self, kind: str, payload: Any) -> None:
         try:
@@ -210,6 +216,8 @@ class StudentWorker:
                     if self.unacked.pop(seq, None) is not None:
                         self.acked_total += 1
                         self.spool.remove(seq)
+                for epoch in ack.eval_epochs.tolist():
+                    self.unacked_evals.pop(epoch, None)
             elif kind == "teacher" and payload == zenoh.SampleKind.DELETE:
                 self.teacher_lost = True
                 log.warning("the teacher is gone; keeping %d unacknowledged episodes until it returns", len(self.unacked))
@@ -220,13 +228,15 @@ class StudentWorker:
                     self.join()
                 now = time.monotonic()
                 for entry in self.unacked.values():
-                    self._resend(entry, now)
+                    self._resend(entry, now, self.episodes)
+                for entry in self.unacked_evals.values():
+                    self._resend(entry, now, self.evaluations)
         except ProtocolError as error:
             log.warning("ignored a bad %s message from the teacher: %s", kind, error)
 
-    def _resend(self, entry: _Unacked, now: float) -> None:
+    def _resend(self, entry: _Unacked, now: float, publisher: Any) -> None:
         entry.sent_at = now
-        self.episodes.put(entry.payload)
+        publisher.put(entry.payload)
 
     # -- the whole run ---------------------------------------------------------------------------
 
@@ -243,11 +253,14 @@ class StudentWorker:
         self.student.train(spec.epochs)
         self.checkpoint()
         deadline = time.monotonic() + ack_timeout_s
-        while self.unacked and time.monotonic() < deadline:
+        while (self.unacked or self.unacked_evals) and time.monotonic() < deadline:
             self.poll(timeout=POLL_S)
         self.write_summary()
-        if self.unacked:
-            raise TimeoutError(f"{len(self.unacked)} episodes still unacknowledged after {ack_timeout_s:.0f} s")
+        if self.unacked or self.unacked_evals:
+            raise TimeoutError(
+                f"{len(self.unacked)} episodes and {len(self.unacked_evals)} evaluations still unacknowledged "
+                f"after {ack_timeout_s:.0f} s"
+            )
         return spec
 
     def write_summary(self) -> None:
@@ -258,6 +271,7 @@ class StudentWorker:
             "episodes_sent": self.seq,
             "episodes_acked": self.acked_total,
             "unacked": sorted(self.unacked),
+            "unacked_evaluations": sorted(self.unacked_evals),
             "contexts_received": len(self.seen_context_ids),
             "foreign_contexts": self.foreign_contexts,
             "env_steps": int(self.student.model.num_timesteps) if self.student else 0,

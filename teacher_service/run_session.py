@@ -29,6 +29,8 @@ class Outcome:
 
     log_records: list[bytes] = field(default_factory=list)
     acks: dict[str, list[int]] = field(default_factory=dict)  # worker -> seqs, sent after the log is synced
+    eval_acks: dict[str, list[int]] = field(default_factory=dict)  # worker -> evaluated epochs, likewise
+    evaluations: list[dict[str, Any]] = field(default_factory=list)  # rows for evaluations.csv
     contexts: list[DealtContext] = field(default_factory=list)  # for the run's current worker
     updated: bool = False  # the distribution changed (checkpoint, metrics)
 
@@ -36,6 +38,9 @@ class Outcome:
         self.log_records += other.log_records
         for worker, seqs in other.acks.items():
             self.acks.setdefault(worker, []).extend(seqs)
+        for worker, epochs in other.eval_acks.items():
+            self.eval_acks.setdefault(worker, []).extend(epochs)
+        self.evaluations += other.evaluations
         self.contexts += other.contexts
         self.updated |= other.updated
 
@@ -141,7 +146,7 @@ class RunSession:
             self.particle_rows += self.particle_snapshot()
         record = raw if raw is not None else to_bytes(message)
         sends = [new] if self.worker is not None else []
-        return Outcome([record], {worker: [message.seq]}, sends, updated)
+        return Outcome(log_records=[record], acks={worker: [message.seq]}, contexts=sends, updated=updated)
 
     def trace_row(self, message: EpisodeMessage) -> dict[str, Any]:
         names = self.preset.context_space.names
@@ -173,13 +178,16 @@ class RunSession:
 
     # -- evaluations and status ------------------------------------------------------------------
 
-    def receive_evaluation(self, message: EvaluationMessage) -> dict[str, Any] | None:
+    def receive_evaluation(self, message: EvaluationMessage) -> Outcome:
+        """A new epoch's row for evaluations.csv, and an ack once it is written; a repeat (a resend, or
+        a restarted worker evaluating its checkpoint's epoch again) is acked and counted, not written."""
         if message.worker_id not in self.next_seq:
             self.counts["rejected_unknown_worker"] += 1
-            return None
-        if message.epoch in self.evaluated_epochs:  # a restarted worker evaluates its checkpoint's epoch again
+            return Outcome()
+        outcome = Outcome(eval_acks={message.worker_id: [message.epoch]})
+        if message.epoch in self.evaluated_epochs:
             self.counts["duplicate_evaluations"] += 1
-            return None
+            return outcome
         self.evaluated_epochs.add(message.epoch)
         returns = (
             message.discounted_returns if self.preset.eval_return_kind == "discounted" else message.undiscounted_returns
@@ -187,13 +195,14 @@ class RunSession:
         self.last_eval_return = float(np.mean(returns))
         self.last_eval_epoch = message.epoch
         self.counts["evaluations"] += 1
-        return {
+        outcome.evaluations.append({
             "epoch": message.epoch,
             "env_steps": message.env_steps,
             "return": self.last_eval_return,
             "success_rate": float(np.mean(message.successes)),
             "episodes": int(returns.shape[0]),
-        }
+        })
+        return outcome
 
     @property
     def epoch(self) -> int:

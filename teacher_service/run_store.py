@@ -110,6 +110,10 @@ class CsvLog:
             with open(self.path, "a", newline="") as f:
                 csv.DictWriter(f, self.fields).writerows(rows)
 
+    def sync(self) -> None:
+        with open(self.path, "rb") as f:
+            os.fsync(f.fileno())
+
     def keep(self, predicate: Callable[[dict[str, Any]], bool]) -> None:
         """Keep the rows the predicate accepts; a row torn by a crash (missing fields) is dropped."""
         kept = [row for row in self.rows if None not in row.values() and predicate(row)]
@@ -175,7 +179,9 @@ class RunStore:
         writer.flush()
 
     def log_evaluation(self, row: dict[str, Any]) -> None:
+        """Durable on return: the worker forgets an evaluation once it is acknowledged."""
         self.evaluations.append(row)
+        self.evaluations.sync()
         self._tensorboard.add_scalar("eval/return", row["return"], row["env_steps"])
 
     def save_checkpoint(self, state: dict[str, Any]) -> None:

@@ -48,6 +48,9 @@ class HostedRun:
         state = self.store.load_checkpoint()
         if state is not None:
             self.session.load_state_dict(state)
+        # Evaluations written after the checkpoint are kept (the CSV is their record): a worker's
+        # resend of one is a repeat, not a new row.
+        self.session.evaluated_epochs |= {int(row["epoch"]) for row in self.store.evaluations.rows}
         applied = self.session.dealer.applied
         self.store.truncate_after(applied)
         records = list(EpisodeLog.read(self.store.episodes.path))
@@ -178,17 +181,26 @@ class TeacherService:
             elif kind == "evaluation":
                 message = from_bytes(payload, "evaluation", run.limits)
                 self._check_run_id(message.run_id, parsed.run_id)
-                row = run.session.receive_evaluation(message)
-                if row is not None:
-                    run.store.log_evaluation(row)
+                outcomes.setdefault(parsed.run_id, Outcome()).merge(run.session.receive_evaluation(message))
             elif kind == "alive" and payload == zenoh.SampleKind.DELETE and parsed.worker_id:
-                run.session.worker_lost(parsed.worker_id)
-                log.info("run %s: worker %s gone; its contexts are taken back", parsed.run_id, parsed.worker_id)
+                if self._token_alive(key):
+                    # The loss of an old connection, reported after the worker reconnected and joined
+                    # again (seen after a teacher stalled past its lease): the worker is still here.
+                    run.session.counts["stale_worker_losses"] += 1
+                    log.info("run %s: worker %s lost an old connection; it is still alive", parsed.run_id, parsed.worker_id)
+                else:
+                    run.session.worker_lost(parsed.worker_id)
+                    log.info("run %s: worker %s gone; its contexts are taken back", parsed.run_id, parsed.worker_id)
         except ProtocolError as error:
             self.rejections[f"rejected_{error.reason_code}"] += 1
             log.warning("rejected %s on %s: %s", kind, key[:120], error)
             if kind == "hello":
                 _reply_error(payload, str(error))
+
+    def _token_alive(self, key: str) -> bool:
+        """Whether a liveliness token on `key` exists now (the query is answered from the routing
+        tables, in milliseconds)."""
+        return any(reply.ok is not None for reply in self.zenoh.liveliness().get(key, timeout=2.0))
 
     def _check_run_id(self, run_id: str, key_run: str) -> None:
         if run_id != key_run:
@@ -220,11 +232,14 @@ class TeacherService:
             run.publisher(run.keys.contexts(run.session.worker)).put(to_bytes(batch))
         if outcome.log_records:
             run.store.episodes.sync()
+        for row in outcome.evaluations:
+            run.store.log_evaluation(row)
         run.write_rows()
         if outcome.updated:
             run.store.save_checkpoint(run.session.state_dict())
-        for worker, seqs in outcome.acks.items():
-            run.publisher(run.keys.acks(worker)).put(to_bytes(_ack(run, worker, seqs)))
+        for worker in {**outcome.acks, **outcome.eval_acks}:
+            ack = _ack(run, worker, outcome.acks.get(worker, []), outcome.eval_acks.get(worker, []))
+            run.publisher(run.keys.acks(worker)).put(to_bytes(ack))
 
     def publish_status(self) -> None:
         for run in self.runs.values():
@@ -238,8 +253,9 @@ class TeacherService:
             handle.undeclare()
 
 
-def _ack(run: HostedRun, worker: str, seqs: list[int]) -> Ack:
-    return Ack(run.session.spec.run_id, worker, np.array(sorted(seqs), dtype=np.int64))
+def _ack(run: HostedRun, worker: str, seqs: list[int], eval_epochs: list[int]) -> Ack:
+    return Ack(run.session.spec.run_id, worker, np.array(sorted(seqs), dtype=np.int64),
+               np.array(sorted(set(eval_epochs)), dtype=np.int64))
 
 
 def _reply_error(query: Any, text: str) -> None:

@@ -108,3 +108,31 @@ def test_cpdrl_status_lists_the_runs_a_teacher_serves(tmp_path):
                              capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert all(spec.run_id in out.stdout for spec in job.runs())
+
+
+def test_an_evaluation_is_acknowledged_once_written_and_a_resend_adds_no_row(tmp_path):
+    import csv
+    import queue
+
+    from protocol.keys import RunKeys
+    from protocol.messages import EvaluationMessage, from_bytes, limits_for, to_bytes
+
+    job = tiny_job(tmp_path, methods=["currot"])
+    run_id = job.runs()[0].run_id
+    keys, limits = RunKeys(job.namespace, run_id), limits_for(POINT_MASS)
+    endpoint = free_endpoint()
+    evaluation = to_bytes(EvaluationMessage(run_id, "eval-0", 5, 20480, np.array([1.0, 3.0]), np.array([2.0, 4.0]),
+                                            np.array([True, False])))
+    with teacher_process(job, endpoint, tmp_path), client_session(endpoint) as session:
+        acks: queue.Queue = queue.Queue()
+        session.declare_subscriber(keys.acks("eval-0"), lambda s: acks.put(from_bytes(s.payload.to_bytes(), "ack", limits)))
+        student = ScriptedStudent(session, job.namespace, [run_id], job.preset, "eval-0")
+        student.join()
+        for _ in range(2):  # the first send, then a resend of the same epoch
+            session.put(keys.eval, evaluation)
+            ack = acks.get(timeout=10)
+            assert ack.eval_epochs.tolist() == [5] and ack.seqs.tolist() == []
+        with open(tmp_path / "runs" / run_id / "evaluations.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+        student.close()
+    assert [(int(r["epoch"]), float(r["return"]), float(r["success_rate"])) for r in rows] == [(5, 2.0, 0.5)]

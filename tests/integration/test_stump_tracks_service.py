@@ -46,4 +46,5 @@ def test_tiny_sac_run_through_the_service_steps_and_updates(tmp_path):
     assert summary["gradient_steps"] >= 1
     with open(run_dir / "evaluations.csv", newline="") as f:
         evaluations = list(csv.DictReader(f))
-    assert [int(e["epoch"]) for e in evaluations] == [0, 1] and all(int(e["episodes"]) == 3 for e in evaluations)
+    # epochs 0 and 1, and the end of the last one (the BW protocol tests at every epoch end)
+    assert [int(e["epoch"]) for e in evaluations] == [0, 1, 2] and all(int(e["episodes"]) == 3 for e in evaluations)

@@ -40,7 +40,7 @@ def samples() -> list:
                      context_ids=np.array([0, 1, 2]), distribution_versions=np.array([0, 0, 1])),
         episode(),
         episode(t=T_MAX, dtype=np.float32),
-        Ack(run_id="run-1", worker_id="w_1", seqs=np.array([0, 1, 5])),
+        Ack(run_id="run-1", worker_id="w_1", seqs=np.array([0, 1, 5]), eval_epochs=np.array([5])),
         EvaluationMessage(run_id="run-1", worker_id="w_1", epoch=5, env_steps=20480,
                           discounted_returns=np.array([1.0, 2.5]), undiscounted_returns=np.array([3.0, -1.0]),
                           successes=np.array([True, False])),
@@ -75,8 +75,9 @@ def test_every_kind_is_covered():
 
 
 def test_ack_accepts_a_list_of_ints_and_numpy_scalars_normalise():
-    got = from_bytes(to_bytes(Ack("run", "w", [4, 2])), "ack", LIMITS)
+    got = from_bytes(to_bytes(Ack("run", "w", [4, 2], [])), "ack", LIMITS)
     assert got.seqs.dtype == np.int64 and got.seqs.tolist() == [4, 2]
+    assert got.eval_epochs.dtype == np.int64 and got.eval_epochs.tolist() == []
     msg = episode(seq=np.int64(9), discounted_return=np.float32(0.5), success=np.bool_(True), context=[3.0, 0.5])
     got = from_bytes(to_bytes(msg), "episode", LIMITS)
     assert (got.seq, got.discounted_return, got.success) == (9, 0.5, True)
@@ -281,7 +282,8 @@ def test_hello_and_ack_rules():
     reject(wire(hello, preset="point mass"), "hello", "hello.preset", "bad_name")
     ack = samples()[5]
     reject(wire(ack, seqs=np.array([1, -2])), "ack", "ack.seqs", "bad_field")
-    reject(wire(ack, seqs=np.zeros(0, np.int64)), "ack", "ack.seqs", "bad_shape")
+    reject(wire(ack, eval_epochs=np.array([-1])), "ack", "ack.eval_epochs", "bad_field")
+    reject(wire(ack, eval_epochs=np.array([[1]])), "ack", "ack.eval_epochs", "bad_shape")
     reject(wire(ack, seqs=[1, 2]), "ack", "ack.seqs", "bad_field")
 
 

@@ -140,7 +140,7 @@ def test_teacher_and_worker_exchange_a_maximum_length_episode():
             assert getattr(got, name).tobytes() == getattr(sent, name).tobytes()
         assert (got.seq, got.discounted_return, got.success) == (0, 1.5, True)
 
-        acks.put(to_bytes(Ack("pm-0", "w0", [got.seq])))
+        acks.put(to_bytes(Ack("pm-0", "w0", [got.seq], [])))
         assert from_bytes(to_worker.get(timeout=5), "ack", limits).seqs.tolist() == [0]
     finally:
         worker.close()

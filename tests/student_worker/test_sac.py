@@ -95,5 +95,7 @@ def test_tiny_sac_student_learns_and_reports():
     for (context, episode), drawn in zip(episodes, contexts):
         np.testing.assert_array_equal(context, drawn)
         assert episode.states.shape == (episode.length, 24) and episode.actions.shape == (episode.length, 4)
-    ((epoch, steps, result),) = evaluations  # epoch 0 only, deterministic, undiscounted for the metric
-    assert (epoch, steps) == (0, 0) and result.undiscounted_returns.shape == (2,)
+    # epoch 0, then the end of the last epoch (the BW protocol tests at every epoch end); deterministic
+    assert [(epoch, steps) for epoch, steps, _ in evaluations] == [(0, 0), (2, 600)]
+    assert all(result.undiscounted_returns.shape == (2,) for _, _, result in evaluations)
+

@@ -1,4 +1,4 @@
-"""The Student leaves no SB3 log folders in the temporary directory, through training and a restore."""
+"""The Student: when it evaluates, and that it leaves no SB3 log folders in the temporary directory."""
 from __future__ import annotations
 
 import tempfile
@@ -24,3 +24,13 @@ def test_training_and_restoring_create_no_sb3_folders(tmp_path, monkeypatch):
     student.train(2)
     assert student.model.num_timesteps == 256
     assert [p.name for p in scratch.iterdir() if p.name.startswith("SB3-")] == []
+
+
+def test_point_mass_protocol_has_no_evaluation_after_the_last_epoch():
+    point_mass = replace(TINY, eval_every=2, eval_episodes=2)
+    rng = np.random.default_rng(0)
+    epochs = []
+    student = Student(point_mass, 0, lambda: point_mass.context_space.uniform(1, rng)[0], lambda c, e: None,
+                      lambda epoch, steps, result: epochs.append(epoch), total_epochs=4)
+    student.train(4)
+    assert epochs == [0, 2]  # the paper's checkpoints 0, 5, ..., 195 of 200 epochs
