@@ -378,6 +378,9 @@ def write_page(runs: list[Run], out: Path, investigation: Path = INVESTIGATION) 
     ]
     if NOTES.exists():  # the hand-written analysis, kept beside the script so a rerun keeps it
         page += [NOTES.read_text()]
+    from reproduce_stump_tracks import section
+
+    page += ["", *section(figures, commit())]
     path = out / "RESULTS.md"
     path.write_text("\n".join(page))
     return path

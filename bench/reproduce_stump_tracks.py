@@ -1,0 +1,168 @@
+"""Stump Tracks report: the reduced-budget comparison's section of docs/RESULTS.md and its figures.
+
+    python bench/reproduce_stump_tracks.py      # rewrites docs/RESULTS.md (Point Mass part included)
+
+Reads the run records in results/stump_tracks_<setting>_reduced/, made by `cpdrl sweep
+configs/stump_tracks_<setting>_reduced.toml --results results/stump_tracks_<setting>_reduced`. The
+page is one file: bench/reproduce_point_mass.py writes it and calls `section()` here, so either script
+regenerates the whole page.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from reproduce_point_mass import Run, by_method, fmt, load_runs, t_interval  # noqa: E402
+
+SETTINGS = ("trivial", "infeasible")
+PAPER_EPOCH_STEPS, PAPER_EPOCHS = 50_000, 40
+MASTERED = 230.0
+PAPER = {  # ALGORITHM.md section 5 (mean test return; the paper's own budget of 2·10^6 steps)
+    "trivial": "CP-DRL 93.82 ± 8.12 (5 seeds), CURROT slightly higher at the end",
+    "infeasible": "CP-DRL best 130.61 ± 9.32 mid-training, final 101.85 ± 13.87; CURROT final 123.58 ± 5.72 (3 seeds)",
+}
+
+
+def results_dir(setting: str) -> Path:
+    return Path(f"results/stump_tracks_{setting}_reduced")
+
+
+def epoch_steps(run: Run) -> int:
+    return int(run.config.get("preset.epoch_steps", PAPER_EPOCH_STEPS))
+
+
+def curve(runs: list[Run], column: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Env steps, mean and 95 % half-width over runs of an evaluation column (runs cut to the shortest)."""
+    length = min(len(r.evaluations["epoch"]) for r in runs)
+    values = np.stack([r.evaluations[column][:length] for r in runs])
+    if column == "success_rate":
+        values = 100 * values
+    stats_ = [t_interval(values[:, i]) for i in range(length)]
+    return (runs[0].evaluations["env_steps"][:length], np.array([s[0] for s in stats_]),
+            np.nan_to_num(np.array([s[1] for s in stats_])))
+
+
+def plot_evaluations(groups: dict[str, list[Run]], path: Path) -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    for method, runs in groups.items():
+        for ax, column in zip(axes, ("return", "success_rate")):
+            steps, mean, half = curve(runs, column)
+            ax.plot(steps, mean, marker="o", ms=3, label=f"{method} ({len(runs)} seeds)")
+            ax.fill_between(steps, mean - half, mean + half, alpha=0.2)
+    axes[0].set(xlabel="env steps", ylabel="mean test return (100 tasks, deterministic)")
+    axes[1].set(xlabel="env steps", ylabel=f"% of test tasks mastered (return > {MASTERED:.0f})")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def dealt_by_step(run: Run, column: str, bins: np.ndarray) -> np.ndarray:
+    """Median of a context dimension over the episodes that started in each bin of env steps."""
+    starts = np.cumsum(run.trace["length"]) - run.trace["length"]
+    which = np.digitize(starts, bins) - 1
+    return np.array([np.median(run.trace[column][which == b]) if np.any(which == b) else np.nan
+                     for b in range(len(bins) - 1)])
+
+
+def plot_curriculum(groups: dict[str, list[Run]], path: Path) -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    every = max(epoch_steps(r) for runs in groups.values() for r in runs) // 5
+    for method, runs in groups.items():
+        total = min(int(np.sum(r.trace["length"])) for r in runs)
+        bins = np.arange(0, total + every, every)
+        for ax, column in zip(axes, ("stump_height", "stump_spacing")):
+            medians = np.stack([dealt_by_step(r, column, bins) for r in runs])
+            ax.plot(bins[:-1] + every / 2, np.nanmean(medians, axis=0), label=method)
+    axes[0].set(xlabel="env steps", ylabel="sampled stump height (median per bin)")
+    axes[1].set(xlabel="env steps", ylabel="sampled stump spacing (median per bin)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def table(groups: dict[str, list[Run]]) -> list[str]:
+    lines = [
+        "| method | seeds | final test return | final % mastered | best test return (epoch) | teacher updates per run | wall time per run |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for method, runs in groups.items():
+        final = np.array([r.evaluations["return"][-1] for r in runs])
+        mastered = np.array([100 * r.evaluations["success_rate"][-1] for r in runs])
+        _, mean, _ = curve(runs, "return")
+        best = int(np.nanargmax(mean))
+        updates = [len(r.metrics.get("episodes", [])) for r in runs]
+        wall = np.mean([r.record["wall_time_s"] for r in runs]) / 60
+        lines.append(
+            f"| {method} | {len(runs)} | {fmt(*t_interval(final))} | {fmt(*t_interval(mastered), digits=0)} "
+            f"| {mean[best]:.1f} ({best}) | {', '.join(str(u) for u in updates) if method != 'random' else '–'} "
+            f"| {wall:.0f} min |"
+        )
+    return lines
+
+
+def section(figures: Path, commit: str) -> list[str]:
+    """The page's Stump Tracks part: one subsection per setting that has records."""
+    lines = ["# BipedalWalker stump tracks (SAC): reduced-budget comparison", ""]
+    found = False
+    for setting in SETTINGS:
+        runs = load_runs(results_dir(setting))
+        if not runs:
+            continue
+        found = True
+        groups = by_method(runs)
+        steps = {epoch_steps(r) * int(r.config["epochs"]) for r in runs}
+        epochs = sorted({int(r.config["epochs"]) for r in runs})
+        returns_png, curriculum_png = f"st_{setting}_returns.png", f"st_{setting}_curriculum.png"
+        plot_evaluations(groups, figures / returns_png)
+        plot_curriculum(groups, figures / curriculum_png)
+        caption = (f"`python bench/reproduce_stump_tracks.py` at commit {commit}, from the records in "
+                   f"{results_dir(setting)}/")
+        lines += [
+            f"## The {setting} setting",
+            "",
+            f"**A reduced budget, not the paper's:** {', '.join(str(e) for e in epochs)} epochs of "
+            f"{epoch_steps(runs[0])} env steps ({', '.join(f'{s:,}' for s in sorted(steps))} steps per run) "
+            f"against the paper's {PAPER_EPOCHS} × {PAPER_EPOCH_STEPS:,} = {PAPER_EPOCHS * PAPER_EPOCH_STEPS:,}. "
+            f"The budget is the largest at which two runs side by side finish within about 150 minutes "
+            f"on this 2-core machine (`python bench/sac_speed.py`, bench/results/sac_speed.json). Evaluation "
+            f"after every epoch (and before the first): the deterministic policy once on each of the 100 test "
+            f"tasks; intervals are 95 % t-intervals over seeds. Records made by `cpdrl sweep "
+            f"configs/stump_tracks_{setting}_reduced.toml --results {results_dir(setting)}`.",
+            "",
+            *table(groups),
+            "",
+            f"The paper at its full budget: {PAPER[setting]}. At {max(steps) / (PAPER_EPOCHS * PAPER_EPOCH_STEPS):.0%} "
+            "of that budget the numbers here say how the methods start, not where they end.",
+            "",
+            f"![evaluation](figures/{returns_png})\n\n*Test return and share of test tasks mastered over env "
+            f"steps, mean and 95 % band over seeds. {caption}.*",
+            "",
+            f"![curriculum](figures/{curriculum_png})\n\n*The curriculum: median stump height and spacing of the "
+            f"contexts dealt, per fifth of an epoch, mean over seeds. {caption}.*",
+            "",
+        ]
+    if not found:
+        lines += ["(No records yet: the comparison is run with `cpdrl sweep configs/stump_tracks_trivial_reduced.toml "
+                  "--results results/stump_tracks_trivial_reduced`, see the README.)", ""]
+    return lines
+
+
+def main() -> None:
+    import reproduce_point_mass
+
+    reproduce_point_mass.main()
+
+
+if __name__ == "__main__":
+    main()
