@@ -36,6 +36,15 @@ def epoch_steps(run: Run) -> int:
     return int(run.config.get("preset.epoch_steps", PAPER_EPOCH_STEPS))
 
 
+def save_panels(fig: plt.Figure, axes: np.ndarray, path: Path) -> None:
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def curve(runs: list[Run], column: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Env steps, mean and 95 % half-width over runs of an evaluation column (runs cut to the shortest)."""
     length = min(len(r.evaluations["epoch"]) for r in runs)
@@ -56,12 +65,7 @@ def plot_evaluations(groups: dict[str, list[Run]], path: Path) -> None:
             ax.fill_between(steps, mean - half, mean + half, alpha=0.2)
     axes[0].set(xlabel="env steps", ylabel="mean test return (100 tasks, deterministic)")
     axes[1].set(xlabel="env steps", ylabel=f"% of test tasks mastered (return > {MASTERED:.0f})")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    axes[0].legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_panels(fig, axes, path)
 
 
 def dealt_by_step(run: Run, column: str, bins: np.ndarray) -> np.ndarray:
@@ -83,12 +87,7 @@ def plot_curriculum(groups: dict[str, list[Run]], path: Path) -> None:
             ax.plot(bins[:-1] + every / 2, np.nanmean(medians, axis=0), label=method)
     axes[0].set(xlabel="env steps", ylabel="sampled stump height (median per bin)")
     axes[1].set(xlabel="env steps", ylabel="sampled stump spacing (median per bin)")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    axes[0].legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_panels(fig, axes, path)
 
 
 def table(groups: dict[str, list[Run]]) -> list[str]:
