@@ -66,9 +66,10 @@ class PPOSettings:
     max_grad_norm: float = 0.5
     trunk: tuple[int, ...] = (128, 128, 128)
     shared_trunk: bool = True  # False: SB3 2.x's separate actor and critic networks of the same sizes
-    # SB3 2.x bootstraps the value at a time-limit truncation; False shows the learner a truncation as
-    # a termination (no bootstrap), as an on-policy learner without timeout handling does.
-    bootstrap_timeouts: bool = True
+    # False (the reference's SB3 1.3.0, whose PPO had no timeout handling: SB3 PR #658, Nov. 2021, came
+    # later) shows the learner a time-limit end as a termination; True is SB3 2.x's bootstrap of the
+    # value there. It moves the Point Mass scores by points (docs/RESULTS.md, the investigation).
+    bootstrap_timeouts: bool = False
 
 
 @dataclass(frozen=True)

@@ -34,3 +34,13 @@ def test_point_mass_protocol_has_no_evaluation_after_the_last_epoch():
                       lambda epoch, steps, result: epochs.append(epoch), total_epochs=4)
     student.train(4)
     assert epochs == [0, 2]  # the paper's checkpoints 0, 5, ..., 195 of 200 epochs
+
+
+def test_ppo_sees_time_limit_ends_as_terminal_unless_bootstrapping_is_switched_on():
+    from student_worker.contextual import TruncationAsTermination
+
+    rng = np.random.default_rng(0)
+    for bootstrap, wrapped in ((False, True), (True, False)):
+        preset = replace(TINY, ppo=replace(TINY.ppo, bootstrap_timeouts=bootstrap))
+        student = Student(preset, 0, lambda: preset.context_space.uniform(1, rng)[0], lambda c, e: None, total_epochs=1)
+        assert isinstance(student.vec_env.envs[0], TruncationAsTermination) is wrapped
