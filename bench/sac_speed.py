@@ -8,8 +8,10 @@ contexts from the uniform initial distribution. Timed apart: the 10^4 random sta
 learning steps after them, and `--eval-rounds` steps of the 100 test tasks played as an evaluation
 plays them (one batched deterministic prediction, then 100 env steps). First one process alone, then two at once (what a sweep runs on
 this 2-core machine). From the side-by-side rates follows the largest budget, in epochs of 5·10^4
-steps, at which two runs finish within the time given by `--minutes`, counting a worst-case
-evaluation (100 test tasks of 2000 steps) after every epoch; the result says how it was computed.
+steps, at which two runs finish within `--margin` of the time given by `--minutes`, counting a
+worst-case evaluation (100 test tasks of 2000 steps) after every epoch: the margin (20 % by default)
+is for a slower machine on the day (the same sweep ran 1.5x slower in one session than in another)
+and for the rates falling as episodes grow; the result says how it was computed.
 """
 from __future__ import annotations
 
@@ -78,9 +80,9 @@ def in_processes(count: int, steps: int, eval_rounds: int) -> list[dict[str, Any
         return pool.starmap(measure, [(steps, eval_rounds, seed) for seed in range(1, count + 1)])
 
 
-def budget(side_by_side: list[dict[str, Any]], minutes: float) -> dict[str, Any]:
-    """The most epochs of EPOCH_STEPS two runs side by side finish in `minutes`, at the slower run's
-    rates, with a worst-case evaluation after every epoch and one before the first."""
+def budget(side_by_side: list[dict[str, Any]], minutes: float, margin: float) -> dict[str, Any]:
+    """The most epochs of EPOCH_STEPS two runs side by side finish in `margin * minutes`, at the
+    slower run's rates, with a worst-case evaluation after every epoch and one before the first."""
     slow = min(side_by_side, key=lambda r: r["learning_steps_per_s"])
     eval_worst_s = EVAL_TASKS * MAX_EPISODE_STEPS / slow["eval_steps_per_s"]
 
@@ -89,13 +91,13 @@ def budget(side_by_side: list[dict[str, Any]], minutes: float) -> dict[str, Any]
         return (slow["random_start_s"] + learning / slow["learning_steps_per_s"] + (epochs + 1) * eval_worst_s)
 
     epochs = 1
-    while run_s(epochs + 1) <= minutes * 60:
+    while run_s(epochs + 1) <= margin * minutes * 60:
         epochs += 1
     return {
-        "minutes": minutes, "epoch_steps": EPOCH_STEPS, "epochs": epochs, "total_steps": epochs * EPOCH_STEPS,
+        "minutes": minutes, "margin": margin, "epoch_steps": EPOCH_STEPS, "epochs": epochs, "total_steps": epochs * EPOCH_STEPS,
         "expected_run_minutes": run_s(epochs) / 60, "worst_case_evaluation_s": eval_worst_s,
         "rule": "slowest side-by-side run: random start + learning steps at its rate + (epochs + 1) "
-                "evaluations of 100 tasks x 2000 steps at its evaluation rate",
+                "evaluations of 100 tasks x 2000 steps at its evaluation rate, within margin x minutes",
     }
 
 
@@ -104,6 +106,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5000, help="learning steps timed after the random start")
     parser.add_argument("--eval-rounds", type=int, default=100, help="steps of the 100 evaluation tasks timed")
     parser.add_argument("--minutes", type=float, default=150.0, help="wall time allowed for two runs side by side")
+    parser.add_argument("--margin", type=float, default=0.8, help="share of --minutes the expected run time may use")
     args = parser.parse_args()
     where = machine()
     alone = in_processes(1, args.steps, args.eval_rounds)
@@ -111,8 +114,8 @@ def main() -> None:
     both = in_processes(2, args.steps, args.eval_rounds)
     rates = ", ".join(f"{r['learning_steps_per_s']:.0f}" for r in both)
     print(f"two side by side: {rates} learning steps/s")
-    plan = budget(both, args.minutes)
-    print(f"largest budget for two runs in {args.minutes:.0f} min: {plan['epochs']} epochs of {EPOCH_STEPS} "
+    plan = budget(both, args.minutes, args.margin)
+    print(f"largest budget for two runs in {args.margin:.0%} of {args.minutes:.0f} min: {plan['epochs']} epochs of {EPOCH_STEPS} "
           f"steps ({plan['total_steps']} steps, ~{plan['expected_run_minutes']:.0f} min per run)")
     where["loadavg_after"] = list(os.getloadavg())
     path = write("sac_speed.json", {"machine": where, "alone": alone, "side_by_side": both, "budget": plan})
