@@ -89,6 +89,7 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 def cmd_worker(args: argparse.Namespace) -> int:
     from cpdrl.processes import serve_worker
+    from student_worker import EXIT_REFUSED
     from student_worker.worker import WorkerRefused
 
     try:
@@ -98,7 +99,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
         )
     except WorkerRefused as refusal:
         print(f"cpdrl worker: {refusal}", file=sys.stderr)
-        return 3
+        return EXIT_REFUSED
     return 0
 
 

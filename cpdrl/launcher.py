@@ -23,6 +23,7 @@ from protocol.messages import Status, from_bytes, limits_for
 from protocol.presets import get_preset
 from protocol.runspec import RunSpec
 from protocol.zenoh_config import build_config, open_session
+from student_worker import EXIT_REFUSED
 
 MAX_RESTARTS = 20
 PROGRESS_EVERY_S = 10.0
@@ -54,6 +55,7 @@ class Launcher:
         self.skipped = [spec.run_id for spec in job.runs() if spec.run_id not in self.specs]
         self.started: dict[str, float] = {}
         self.finished: list[str] = []
+        self.failed: dict[str, str] = {}  # run -> why it was given up; the other runs go on
         self.endpoint = job.network.listen[0] if job.network.listen else free_loopback_endpoint()
         self.out = Path(job.out)
         self.lease_ms = lease_ms
@@ -111,8 +113,7 @@ class Launcher:
                     run_id = pending.popleft()
                     self.started[run_id] = time.monotonic()
                     self.workers[run_id] = subprocess.Popen(self.worker_command(self.specs[run_id]))
-                if not self._reap_workers(interrupted):
-                    return 1
+                self._reap_workers(interrupted)
                 while not statuses.empty():
                     try:
                         status = from_bytes(statuses.get_nowait(), "status", limits)
@@ -127,7 +128,9 @@ class Launcher:
                 print("cpdrl: interrupted; stopping the workers and the teacher (checkpoints are written)")
                 return 130
             self.print_progress()
-            return 0
+            for run_id, reason in self.failed.items():
+                print(f"cpdrl: {run_id} did not finish: {reason}", file=sys.stderr)
+            return 1 if self.failed else 0
         finally:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
@@ -135,8 +138,9 @@ class Launcher:
             session.close()
             self.stop()
 
-    def _reap_workers(self, interrupted: threading.Event) -> bool:
-        """Record finished runs and restart dead workers; False once a run has failed too often."""
+    def _reap_workers(self, interrupted: threading.Event) -> None:
+        """Record finished runs and restart dead workers; give a run up when its worker is refused
+        (e.g. the run failed on the teacher) or has died too often."""
         for run_id, process in list(self.workers.items()):
             code = process.poll()
             if code is None:
@@ -150,18 +154,22 @@ class Launcher:
                     print(f"cpdrl: record written to {export_record(self.out / run_id, self.results, wall)}")
             elif interrupted.is_set():
                 continue  # it got the Ctrl-C too: not a crash to repair
+            elif code == EXIT_REFUSED:
+                status = self.status.get(run_id)
+                self.failed[run_id] = (f"failed on the teacher: {status.failed}" if status is not None and status.failed
+                                       else "its worker was refused by the teacher (see the worker's output)")
+                print(f"cpdrl: {run_id} {self.failed[run_id]}; the other runs go on", file=sys.stderr)
             elif self.restarts[run_id] < MAX_RESTARTS:
                 self.restarts[run_id] += 1
                 print(f"cpdrl: worker of {run_id} exited with {code}; starting a new one")
                 self.workers[run_id] = subprocess.Popen(self.worker_command(self.specs[run_id]))
             else:
-                print(f"cpdrl: {run_id}: its worker failed {MAX_RESTARTS + 1} times; stopping", file=sys.stderr)
-                return False
-        return True
+                self.failed[run_id] = f"its worker failed {MAX_RESTARTS + 1} times"
+                print(f"cpdrl: {run_id}: {self.failed[run_id]}; giving it up, the other runs go on", file=sys.stderr)
 
     def print_progress(self) -> None:
         """One line per run in training; the others are counted."""
-        waiting = len(self.specs) - len(self.workers) - len(self.finished)
+        waiting = len(self.specs) - len(self.workers) - len(self.finished) - len(self.failed)
         print(f"cpdrl: {len(self.finished)} runs finished, {len(self.workers)} training, {waiting} waiting")
         for run_id in self.workers:
             spec, status = self.specs[run_id], self.status.get(run_id)

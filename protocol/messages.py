@@ -312,6 +312,7 @@ class Status:
     last_eval_return: float = _f(Float(allow_nan=True))
     state_hash: str = _f(Text(), "")  # digest of the curriculum's whole state (teacher_service.state_hash)
     rejections: dict[str, Any] = field(default_factory=dict, metadata={"spec": ConfigMap()})  # reason -> count
+    failed: str = _f(Text(), "")  # why the run stopped on the teacher; "" while it runs
     version: int = _version()
 
 

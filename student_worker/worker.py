@@ -109,6 +109,7 @@ class StudentWorker:
             session.declare_subscriber(self.keys.contexts(self.worker_id), lambda s: put(("contexts", s.payload.to_bytes()))),
             session.declare_subscriber(self.keys.acks(self.worker_id), lambda s: put(("ack", s.payload.to_bytes()))),
             session.liveliness().declare_subscriber(self.keys.alive_teacher, lambda s: put(("teacher", s.kind)), history=True),
+            session.declare_subscriber(self.keys.status, lambda s: put(("status", s.payload.to_bytes()))),
         ]
         self.token = session.liveliness().declare_token(self.keys.alive_worker(self.worker_id))
         self.episodes = session.declare_publisher(self.keys.episodes, congestion_control=BLOCK, reliability=RELIABLE)
@@ -218,6 +219,10 @@ class StudentWorker:
                         self.spool.remove(seq)
                 for epoch in ack.eval_epochs.tolist():
                     self.unacked_evals.pop(epoch, None)
+            elif kind == "status":
+                status = from_bytes(payload, "status", self.limits)
+                if status.run_id == self.keys.run_id and status.failed:
+                    raise WorkerRefused(f"run {self.keys.run_id} failed on the teacher: {status.failed}")
             elif kind == "teacher" and payload == zenoh.SampleKind.DELETE:
                 self.teacher_lost = True
                 log.warning("the teacher is gone; keeping %d unacknowledged episodes until it returns", len(self.unacked))

@@ -2,6 +2,8 @@
 
 Zenoh callbacks only enqueue (DESIGN.md rule 4); one loop validates each message (rule 5), hands it to
 its run's RunSession, makes the episode log durable, and only then acknowledges and deals contexts.
+A run that raises (a bug, a lost run directory) is stopped alone: its messages are refused from then
+on, its status says why, and the other runs go on.
 """
 from __future__ import annotations
 
@@ -9,7 +11,9 @@ import logging
 import queue
 import threading
 import time
+import traceback
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +31,7 @@ from teacher_service.state_hash import state_digest
 log = logging.getLogger("cpdrl.teacher")
 BLOCK, RELIABLE = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
 DRAIN = 256  # messages handled per loop turn before the log is synced and acks go out
+MAX_REASON = 200  # characters of a failed run's reason in its status (a Text field; the traceback is in FAILED)
 
 
 class HostedRun:
@@ -41,6 +46,8 @@ class HostedRun:
         self.token: Any = None  # declared once the service listens, so a worker never calls too early
         self.status_publisher = session.declare_publisher(self.keys.status)
         self.publishers: dict[str, Any] = {}
+        self.failed = ""  # why this run stopped on this teacher ("" while it runs)
+        self.last_status: Status | None = None
 
     def resume(self) -> int:
         """Restore the latest checkpoint, then replay the episode log past it: the state is then that of
@@ -78,14 +85,31 @@ class HostedRun:
         return self.publishers[key]
 
     def status(self, rejections: Counter[str]) -> Status:
+        """The run's progress; a failed run repeats its last good status (its state may be half
+        updated) with the reason."""
         run = self.session
+        if self.failed:
+            last = self.last_status or Status(run.spec.run_id, 0, 0, 0, 0, 0.0, False,
+                                              np.zeros((0, run.preset.context_space.dim)), float("nan"))
+            return replace(last, failed=self.failed)
         in_use = _contexts_in_use(run)
         w2 = float(run.curriculum.metrics().get("curriculum/w2_to_target", 0.0))  # 0 before the first update
-        return Status(
+        self.last_status = Status(
             run.spec.run_id, run.epoch, run.env_steps, run.dealer.applied, run.curriculum.version, w2,
             bool(getattr(run.curriculum, "threshold_reached", False)), in_use, run.last_eval_return,
             state_digest(run.curriculum.state_dict()), {**rejections, **run.counts},
         )
+        return self.last_status
+
+    def fail(self, error: BaseException) -> None:
+        """Stop this run alone: nothing more of it is made durable or acknowledged, and its last
+        checkpoint stays the one a `--resume` starts from. The traceback goes to its FAILED file."""
+        reason = f"{type(error).__name__}: {error}"
+        self.failed = "".join(c if c.isprintable() else " " for c in reason)[:MAX_REASON]  # a wire Text field
+        try:
+            (self.store.dir / "FAILED").write_text("".join(traceback.format_exception(error)))
+        except OSError:
+            pass  # e.g. the run directory itself is gone; the teacher's log has the traceback
 
 
 def _contexts_in_use(run: RunSession) -> np.ndarray:
@@ -163,15 +187,23 @@ class TeacherService:
             except queue.Empty:
                 break
         for run_id, outcome in outcomes.items():
-            self._commit(self.runs[run_id], outcome)
+            run = self.runs[run_id]
+            try:
+                self._commit(run, outcome)
+            except Exception as error:  # noqa: BLE001  (any failure of one run must not stop the others)
+                self._fail(run, error)
 
     def _handle(self, item: tuple[str, Any, Any], outcomes: dict[str, Outcome]) -> None:
         kind, key, payload = item
+        run: HostedRun | None = None
         try:
             parsed = parse_key(key)
             run = self.runs.get(parsed.run_id)
             if run is None or parsed.namespace != self.namespace.namespace:
                 raise ProtocolError("key", f"no run {parsed.run_id!r} here", "unknown_run")
+            if run.failed and kind != "alive":
+                raise ProtocolError("run_id", f"run {parsed.run_id} failed on the teacher ({run.failed}); "
+                                    "see FAILED in its run directory and the teacher's log", "run_failed")
             if kind == "hello":
                 self._hello(run, payload)
             elif kind == "episode":
@@ -196,6 +228,17 @@ class TeacherService:
             log.warning("rejected %s on %s: %s", kind, key[:120], error)
             if kind == "hello":
                 _reply_error(payload, str(error))
+        except Exception as error:  # noqa: BLE001  (any failure of one run must not stop the others)
+            if run is None:
+                raise
+            outcomes.pop(run.session.spec.run_id, None)  # not durable, so never acknowledged
+            self._fail(run, error)
+            if kind == "hello":
+                _reply_error(payload, f"run {run.session.spec.run_id} failed on the teacher ({run.failed})")
+
+    def _fail(self, run: HostedRun, error: Exception) -> None:
+        log.exception("run %s failed and is stopped; the other runs go on", run.session.spec.run_id)
+        run.fail(error)
 
     def _token_alive(self, key: str) -> bool:
         """Whether a liveliness token on `key` exists now (the query is answered from the routing
@@ -243,12 +286,21 @@ class TeacherService:
 
     def publish_status(self) -> None:
         for run in self.runs.values():
-            run.status_publisher.put(to_bytes(run.status(self.rejections)))
+            try:
+                status = run.status(self.rejections)
+            except Exception as error:  # noqa: BLE001  (any failure of one run must not stop the others)
+                self._fail(run, error)
+                status = run.status(self.rejections)
+            run.status_publisher.put(to_bytes(status))
 
     def close(self) -> None:
         for run in self.runs.values():
-            run.store.save_checkpoint(run.session.state_dict())
-            run.store.close()
+            try:
+                if not run.failed:  # a failed run's state may be half updated: its last checkpoint stands
+                    run.store.save_checkpoint(run.session.state_dict())
+                run.store.close()
+            except Exception:  # noqa: BLE001  (the log and the last checkpoint still hold the run; close the rest)
+                log.exception("run %s: closing its files failed", run.session.spec.run_id)
         for handle in self._handles:
             handle.undeclare()
 

@@ -11,15 +11,15 @@ from tests.service_helpers import cpdrl_command, read_log_records, wait_until
 pytestmark = pytest.mark.slow
 
 
-def write_job(tmp_path, epochs: int) -> tuple[str, str]:
+def write_job(tmp_path, epochs: int, methods: tuple[str, ...] = ("currot",)) -> tuple[str, str]:
     namespace = f"launch{os.getpid()}{int(time.time() * 1000) % 100000}"
     path = tmp_path / "job.toml"
     path.write_text(f"""
 preset = "point_mass"
-methods = ["currot"]
+methods = {list(methods)!r}
 seeds = [1]
 epochs = {epochs}
-workers = 1
+workers = {len(methods)}
 namespace = "{namespace}"
 out = "{tmp_path / 'runs'}"
 [curriculum.currot]
@@ -107,3 +107,27 @@ def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
     assert [r.seq for r in records] == list(range(len(records))) and len({r.worker_id for r in records}) == 1
     assert len({r.context_id for r in records}) == len(records)
     assert not (tmp_path / "runs" / f"{run_id}.previous").exists()  # resumed in place, not restarted
+
+
+def test_a_run_failing_on_the_teacher_stops_alone_and_the_others_finish(tmp_path):
+    import shutil
+
+    job, namespace = write_job(tmp_path, epochs=3, methods=("currot", "random"))
+    log = open(tmp_path / "launcher.log", "w")
+    launcher = subprocess.Popen(cpdrl_command("run", job, "--lease-ms", "2000"), stdout=log, stderr=subprocess.STDOUT)
+    failing, other = "point_mass-currot-s1", "point_mass-random-s1"
+    trace = tmp_path / "runs" / failing / "trace.csv"
+    try:
+        wait_until(lambda: trace.exists() and len(trace.read_text().splitlines()) > 15, 120, "episodes")
+        shutil.rmtree(tmp_path / "runs" / failing)  # its next write fails on the teacher
+        assert launcher.wait(timeout=300) == 1
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+        log.close()
+    output = (tmp_path / "launcher.log").read_text()
+    assert f"{other} finished" in output and f"{failing} finished" not in output
+    assert f"{failing} failed on the teacher: FileNotFoundError" in output
+    assert f"{failing} did not finish" in output and "starting a new one" not in output
+    assert "run point_mass-currot-s1 failed and is stopped" in output  # the teacher's log, with the traceback
+    assert "Traceback" in output
