@@ -58,13 +58,18 @@ def teacher_process(
         log.close()
 
 
+SPAWNED: list[subprocess.Popen] = []  # workers started by a test; tests/conftest.py stops what is left
+
+
 def worker_process(job: JobConfig, run_id: str, endpoint: str, tmp_path: Path, lease_ms: int = 2000) -> subprocess.Popen:
     log = open(tmp_path / f"worker-{run_id}.log", "a")
-    return subprocess.Popen(
+    process = subprocess.Popen(
         cpdrl_command("-v", "worker", "--run", run_id, "--preset", job.preset, "--namespace", job.namespace,
                       "--connect", endpoint, "--out", job.out, "--lease-ms", str(lease_ms)),
         stdout=log, stderr=subprocess.STDOUT,
     )
+    SPAWNED.append(process)
+    return process
 
 
 def stop(process: subprocess.Popen, timeout: float = 30.0) -> None:
