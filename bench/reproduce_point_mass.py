@@ -302,7 +302,7 @@ def plateau_mean(run: Run) -> float:
 
 
 def investigation_table(baseline: list[Run], root: Path) -> list[str]:
-    """Each variant against the project defaults over the same epochs: the same seeds, and all seeds."""
+    """Each variant against the baseline's records over the same epochs: the same seeds, and all seeds."""
     variants = [(name, load_runs(root / name)) for name in VARIANTS if (root / name).is_dir()]
     variants = [(name, runs) for name, runs in variants if runs]
     if not variants:
@@ -310,7 +310,7 @@ def investigation_table(baseline: list[Run], root: Path) -> list[str]:
     lo, hi = PLATEAU_EPOCHS
     default = by_method(baseline)
     lines = [
-        f"| variant | method | seeds | mean return, epochs {lo}–{hi} | defaults, same seeds | defaults, all seeds "
+        f"| variant | method | seeds | mean return, epochs {lo}–{hi} | baseline, same seeds | baseline, all seeds "
         "| first epoch ≥ 5 (median; never) | gate opened (median epoch) | mean CM bonus |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
