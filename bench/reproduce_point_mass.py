@@ -41,14 +41,15 @@ METHOD_ORDER = ("cp_drl", "currot", "random", "default")
 NOTES = Path(__file__).with_name("point_mass_notes.md")
 INVESTIGATION = Path("results/point_mass_investigation")
 PLATEAU_EPOCHS = (75, 95)  # the investigation's 100-epoch runs: past the plateau of the 200-epoch curves
-VARIANTS = {  # what each configs/point_mass_investigation/<variant>.toml changes
-    "bootstrap_off": "PPO does not bootstrap at the time limit (`[ppo] bootstrap_timeouts = false`)",
-    "cm_shuffled": "CP-DRL ranks each context with another episode's bonus of its batch (`bonus_pairing = \"shuffled\"`)",
-    "cm_batch_mean": "CP-DRL ranks every context with the batch's mean bonus, i.e. CURROT with δ lowered by the running mean bonus (`bonus_pairing = \"batch_mean\"`)",
-    "n_update_20": "a teacher update every 20 episodes instead of 40 (`n_update = 20`)",
-    "alignment_reference": "the reference code's off-by-one alignment of the causal models (`alignment = \"reference\"`)",
-    "separate_networks": "SB3 2.x's separate actor and critic instead of the shared trunk (`[ppo] shared_trunk = false`)",
+VARIANTS = {  # what each configs/point_mass_investigation/<variant>.toml changes, and from which baseline
+    "bootstrap_off": ("PPO does not bootstrap at the time limit (`[ppo] bootstrap_timeouts = false`), as the reference's SB3 1.3.0", "bootstrap"),
+    "cm_shuffled": ("CP-DRL ranks each context with another episode's bonus of its batch (`bonus_pairing = \"shuffled\"`)", "bootstrap"),
+    "cm_batch_mean": ("CP-DRL ranks every context with the batch's mean bonus, i.e. CURROT with δ lowered by the running mean bonus (`bonus_pairing = \"batch_mean\"`)", "default"),
+    "n_update_20": ("a teacher update every 20 episodes instead of 40 (`n_update = 20`)", "default"),
+    "alignment_reference": ("the reference code's off-by-one alignment of the causal models (`alignment = \"reference\"`)", "default"),
+    "separate_networks": ("SB3 2.x's separate actor and critic instead of the shared trunk (`[ppo] shared_trunk = false`)", "default"),
 }
+BASELINE_NAMES = {"bootstrap": "bootstrap on", "default": "project default"}
 
 
 def read_csv_text(text: str) -> dict[str, np.ndarray]:
@@ -301,23 +302,24 @@ def plateau_mean(run: Run) -> float:
     return float(np.nanmean(run.returns_at(epochs)))
 
 
-def investigation_table(baseline: list[Run], root: Path) -> list[str]:
-    """Each variant against the baseline's records over the same epochs: the same seeds, and all seeds."""
+def investigation_table(baselines: dict[str, list[Run]], root: Path) -> list[str]:
+    """Each variant against its baseline's records over the same epochs: the same seeds, and all seeds."""
     variants = [(name, load_runs(root / name)) for name in VARIANTS if (root / name).is_dir()]
     variants = [(name, runs) for name, runs in variants if runs]
     if not variants:
         return ["(No investigation records yet: `results/point_mass_investigation/` is empty.)"]
     lo, hi = PLATEAU_EPOCHS
-    default = by_method(baseline)
     lines = [
-        f"| variant | method | seeds | mean return, epochs {lo}–{hi} | baseline, same seeds | baseline, all seeds "
+        f"| variant | from | method | seeds | mean return, epochs {lo}–{hi} | baseline, same seeds | baseline, all seeds "
         "| first epoch ≥ 5 (median; never) | gate opened (median epoch) | mean CM bonus |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, runs in variants:
+        baseline = VARIANTS[name][1]
+        reference_groups = by_method(baselines[baseline])
         for method, group in by_method(runs).items():
             seeds = {r.seed for r in group}
-            reference = default.get(method, [])
+            reference = reference_groups.get(method, [])
             same = np.array([plateau_mean(r) for r in reference if r.seed in seeds])
             everyone = np.array([plateau_mean(r) for r in reference])
             firsts = np.array([r.first_epoch_reaching(RETURN_MARK) for r in group])
@@ -327,13 +329,29 @@ def investigation_table(baseline: list[Run], root: Path) -> list[str]:
             gate = f"{np.nanmedian(gates):.0f}" if np.isfinite(gates).any() else "–"
             bonus = [np.mean(r.metrics["cp_drl/causal_misalignment"]) for r in group if "cp_drl/causal_misalignment" in r.metrics]
             lines.append(
-                f"| {name} | {method} | {','.join(str(s) for s in sorted(seeds))} "
+                f"| {name} | {BASELINE_NAMES[baseline]} | {method} | {','.join(str(s) for s in sorted(seeds))} "
                 f"| {fmt(*t_interval(np.array([plateau_mean(r) for r in group])))} "
                 f"| {fmt(*t_interval(same))} | {fmt(*t_interval(everyone))} | {first} | {gate} "
                 f"| {f'{np.mean(bonus):.2f}' if bonus else '–'} |"
             )
-    lines += ["", *[f"- `{name}`: {VARIANTS[name]}." for name, _ in variants]]
+    lines += ["", *[f"- `{name}`: {VARIANTS[name][0]}." for name, _ in variants]]
+    lines += ["", *prefix_check(baselines["default"], root / "bootstrap_off")]
     return lines
+
+
+def prefix_check(default: list[Run], root: Path) -> list[str]:
+    """The bootstrap_off runs have the project default's config with 100 epochs: are they the first 100
+    epochs of the default's 200-epoch runs of the same seeds (a check that runs replay exactly)?"""
+    full = {(r.method, r.seed): r for r in default}
+    pairs = [(r, full[(r.method, r.seed)]) for r in (load_runs(root) if root.is_dir() else []) if (r.method, r.seed) in full]
+    if not pairs:
+        return []
+    gaps = [np.max(np.abs(short.evaluations["return"] - long.returns_at(short.evaluations["epoch"]))) for short, long in pairs]
+    return [
+        f"Replay check: the {len(pairs)} `bootstrap_off` runs (100 epochs) against the first 100 epochs of the",
+        f"project-default runs of the same method and seed (200 epochs, other processes): largest",
+        f"difference of an evaluation return {max(gaps):.3g}.",
+    ]
 
 
 def write_page(runs: list[Run], out: Path, bootstrap: list[Run], investigation: Path = INVESTIGATION) -> Path:
@@ -388,12 +406,14 @@ def write_page(runs: list[Run], out: Path, bootstrap: list[Run], investigation: 
         "",
         f"Generated from the records in `{investigation}/<variant>/`, made by `cpdrl sweep",
         "configs/point_mass_investigation/<variant>.toml --results results/point_mass_investigation/<variant>`:",
-        "one switch at a time from the bootstrap-on baseline, 100 epochs each (the 200-epoch curves plateau by",
-        "epoch 75), seeds 1–3, compared with the baseline's 200-epoch records (`results/point_mass_bootstrap/`) over",
-        f"the same epochs {PLATEAU_EPOCHS[0]}–{PLATEAU_EPOCHS[1]} (per seed, the mean of the five evaluations; then mean",
-        "and 95 % t-interval over seeds). The full-budget sweep above is the first variant, run to the end.",
+        "one switch at a time, 100 epochs each (the 200-epoch curves plateau by epoch 75), seeds 1–3, compared with",
+        "the 200-epoch records of their baseline over the same epochs "
+        f"{PLATEAU_EPOCHS[0]}–{PLATEAU_EPOCHS[1]} (per seed, the mean of the five",
+        "evaluations; then mean and 95 % t-interval over seeds). The first two variants start from the earlier",
+        "default, SB3 2.x's bootstrap at the time limit (`results/point_mass_bootstrap/`); the first of them, no",
+        "bootstrap, became the project default, and the later variants start from it (`results/point_mass/`).",
         "",
-        *investigation_table(bootstrap, investigation),
+        *investigation_table({"bootstrap": bootstrap, "default": runs}, investigation),
         "",
     ]
     if NOTES.exists():  # the hand-written analysis, kept beside the script so a rerun keeps it
