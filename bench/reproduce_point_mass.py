@@ -26,6 +26,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
+from protocol.presets import POINT_MASS  # noqa: E402
+
 EPOCH_STEPS = 4096
 FINAL_EPOCH = 195
 LATE_EPOCHS = (150, 195)
@@ -238,6 +240,38 @@ def plot_particles(groups: dict[str, list[Run]], path: Path) -> None:
     plt.close(fig)
 
 
+def per_epoch(run: Run, column: str, epochs: np.ndarray) -> np.ndarray:
+    """A per-update metric averaged over the updates that fall in each epoch (nan where none)."""
+    m = run.metrics
+    if column not in m:
+        return np.full(len(epochs), np.nan)
+    at = m["env_steps"] // EPOCH_STEPS
+    return np.array([np.mean(m[column][at == e]) if np.any(at == e) else np.nan for e in epochs])
+
+
+def plot_bonus(groups: dict[str, list[Run]], path: Path, delta: float) -> None:
+    """(e) CP-DRL's bonus over time, and the mean of what each update ranks against the threshold δ."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    epochs = np.arange(FINAL_EPOCH + 5)
+    panels = ((axes[0], "cp_drl/causal_misalignment", "mean causal-misalignment bonus per update"),
+              (axes[1], "curriculum/batch_mean_return", "what CURROT ranks: R (CURROT), R + CM (CP-DRL)"))
+    for ax, column, label in panels:
+        for method, runs in groups.items():
+            values = np.stack([per_epoch(r, column, epochs) for r in runs])
+            if np.all(np.isnan(values)):
+                continue
+            with np.errstate(all="ignore"):
+                ax.plot(epochs, np.nanmean(values, axis=0), lw=1, label=f"{method} ({len(runs)} seeds)")
+        ax.set(xlabel="epoch", ylabel=label)
+        ax.grid(alpha=0.3)
+    axes[1].axhline(delta, color="k", ls=":", lw=1, label=f"δ = {delta:g}")
+    for ax in axes:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 # --- the page ------------------------------------------------------------------------------------
 
 
@@ -362,6 +396,7 @@ def write_page(runs: list[Run], out: Path, bootstrap: list[Run], investigation: 
     plot_returns(groups, figures / "pm_returns.png", dashed=by_method(bootstrap))
     plot_distances(groups, figures / "pm_context_distance.png")
     plot_particles(groups, figures / "pm_particles.png")
+    plot_bonus(groups, figures / "pm_bonus.png", delta=POINT_MASS.currot.delta)
     machine = runs[0].record.get("machine", {}) if runs else {}
     page = [
         "# Point Mass: our implementation against the paper",
@@ -395,6 +430,8 @@ def write_page(runs: list[Run], out: Path, bootstrap: list[Run], investigation: 
         f"![evaluation return](figures/pm_returns.png)\n\n*(a) Evaluation return over epochs, mean and 95 % band over seeds. {caption('a')}.*",
         "",
         f"![context distance](figures/pm_context_distance.png)\n\n*(b, c) Median distance of the dealt contexts to the target gate position (| |pos| − 3 |) and width (|w − 0.5|), per epoch, mean over seeds. {caption('b')}.*",
+        "",
+        f"![bonus](figures/pm_bonus.png)\n\n*(e) Left: CP-DRL's causal-misalignment bonus, the mean over each update's episodes; right: the mean over each update's episodes of what CURROT ranks and compares with its threshold δ, the return R (CURROT) or R + CM (CP-DRL). Per epoch, mean over seeds. {caption('e')}.*",
         "",
         f"![particles](figures/pm_particles.png)\n\n*(d) The particle set of seed 1 at four updates, target gates marked. {caption('d')}.*",
         "",
