@@ -31,6 +31,7 @@ from protocol.presets import POINT_MASS  # noqa: E402
 EPOCH_STEPS = 4096
 FINAL_EPOCH = 195
 LATE_EPOCHS = (150, 195)
+EARLY_EPOCHS = (20, 100)  # where the curves of figure (a) part: the speed of convergence
 RETURN_MARK = 5.0
 TARGET_POS, TARGET_WIDTH = 3.0, 0.5
 PAPER = {  # ALGORITHM.md section 5 / the paper's Experiments section: mean ± 95 % CI at epoch 195, 10 seeds
@@ -299,10 +300,12 @@ def welch(groups: dict[str, list[Run]]) -> list[str]:
     if "cp_drl" not in groups or "currot" not in groups:
         return ["(Welch test: needs both cp_drl and currot records.)"]
     late = np.arange(LATE_EPOCHS[0], LATE_EPOCHS[1] + 1, 5)
+    early = np.arange(EARLY_EPOCHS[0], EARLY_EPOCHS[1] + 1, 5)
     lines = []
     for label, metric in (
         ("return at epoch 195", lambda r: r.returns_at(np.array([FINAL_EPOCH]))[0]),
         ("mean over epochs 150–195", lambda r: np.nanmean(r.returns_at(late))),
+        (f"mean over epochs {EARLY_EPOCHS[0]}–{EARLY_EPOCHS[1]} (speed)", lambda r: np.nanmean(r.returns_at(early))),
     ):
         a = np.array([metric(r) for r in groups["cp_drl"]])
         b = np.array([metric(r) for r in groups["currot"]])
