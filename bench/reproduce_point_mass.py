@@ -281,10 +281,9 @@ def summary_table(groups: dict[str, list[Run]]) -> list[str]:
         "| method | seeds | return at epoch 195 | mean over epochs 150–195 | paper, epoch 195 | first epoch ≥ 5 (median; never) | wall time per run |",
         "|---|---|---|---|---|---|---|",
     ]
-    late = np.arange(LATE_EPOCHS[0], LATE_EPOCHS[1] + 1, 5)
     for method, runs in groups.items():
         final = np.array([r.returns_at(np.array([FINAL_EPOCH]))[0] for r in runs])
-        late_means = np.array([np.nanmean(r.returns_at(late)) for r in runs])
+        late_means = np.array([window_mean(r, LATE_EPOCHS) for r in runs])
         firsts = np.array([r.first_epoch_reaching(RETURN_MARK) for r in runs])
         reached = firsts[np.isfinite(firsts)]
         first = f"{np.median(reached):.0f}; {int(np.sum(~np.isfinite(firsts)))}" if reached.size else f"–; {len(runs)}"
@@ -299,13 +298,11 @@ def summary_table(groups: dict[str, list[Run]]) -> list[str]:
 def welch(groups: dict[str, list[Run]]) -> list[str]:
     if "cp_drl" not in groups or "currot" not in groups:
         return ["(Welch test: needs both cp_drl and currot records.)"]
-    late = np.arange(LATE_EPOCHS[0], LATE_EPOCHS[1] + 1, 5)
-    early = np.arange(EARLY_EPOCHS[0], EARLY_EPOCHS[1] + 1, 5)
     lines = []
     for label, metric in (
         ("return at epoch 195", lambda r: r.returns_at(np.array([FINAL_EPOCH]))[0]),
-        ("mean over epochs 150–195", lambda r: np.nanmean(r.returns_at(late))),
-        (f"mean over epochs {EARLY_EPOCHS[0]}–{EARLY_EPOCHS[1]} (speed)", lambda r: np.nanmean(r.returns_at(early))),
+        ("mean over epochs 150–195", lambda r: window_mean(r, LATE_EPOCHS)),
+        (f"mean over epochs {EARLY_EPOCHS[0]}–{EARLY_EPOCHS[1]} (speed)", lambda r: window_mean(r, EARLY_EPOCHS)),
     ):
         a = np.array([metric(r) for r in groups["cp_drl"]])
         b = np.array([metric(r) for r in groups["currot"]])
@@ -334,9 +331,13 @@ def per_run_table(runs: list[Run]) -> list[str]:
     return lines
 
 
+def window_mean(run: Run, window: tuple[int, int]) -> float:
+    """Per run, the mean of its evaluations over an epoch window (one evaluation can swing by points)."""
+    return float(np.nanmean(run.returns_at(np.arange(window[0], window[1] + 1, 5))))
+
+
 def plateau_mean(run: Run) -> float:
-    epochs = np.arange(PLATEAU_EPOCHS[0], PLATEAU_EPOCHS[1] + 1, 5)
-    return float(np.nanmean(run.returns_at(epochs)))
+    return window_mean(run, PLATEAU_EPOCHS)
 
 
 def investigation_table(baselines: dict[str, list[Run]], root: Path) -> list[str]:
@@ -372,15 +373,15 @@ def investigation_table(baselines: dict[str, list[Run]], root: Path) -> list[str
                 f"| {f'{np.mean(bonus):.2f}' if bonus else '–'} |"
             )
     lines += ["", *[f"- `{name}`: {VARIANTS[name][0]}." for name, _ in variants]]
-    lines += ["", *prefix_check(baselines["default"], root / "bootstrap_off")]
+    lines += ["", *prefix_check(baselines["default"], dict(variants).get("bootstrap_off", []))]
     return lines
 
 
-def prefix_check(default: list[Run], root: Path) -> list[str]:
+def prefix_check(default: list[Run], bootstrap_off: list[Run]) -> list[str]:
     """The bootstrap_off runs have the project default's config with 100 epochs: are they the first 100
     epochs of the default's 200-epoch runs of the same seeds (a check that runs replay exactly)?"""
     full = {(r.method, r.seed): r for r in default}
-    pairs = [(r, full[(r.method, r.seed)]) for r in (load_runs(root) if root.is_dir() else []) if (r.method, r.seed) in full]
+    pairs = [(r, full[(r.method, r.seed)]) for r in bootstrap_off if (r.method, r.seed) in full]
     if not pairs:
         return []
     gaps = [np.max(np.abs(short.evaluations["return"] - long.returns_at(short.evaluations["epoch"]))) for short, long in pairs]
