@@ -9,12 +9,14 @@ regenerates the whole page.
 """
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import EngFormatter  # noqa: E402
 import numpy as np  # noqa: E402
 
 from reproduce_point_mass import Run, by_method, fmt, load_runs, t_interval  # noqa: E402
@@ -32,6 +34,22 @@ def results_dir(setting: str) -> Path:
     return Path(f"results/stump_tracks_{setting}_reduced")
 
 
+def missing_runs(setting: str, runs: list[Run]) -> list[str]:
+    """Run ids the setting's sweep config asks for that have no record yet: the page says what is unfinished."""
+    job = tomllib.loads(Path(f"configs/stump_tracks_{setting}_reduced.toml").read_text())
+    recorded = {(r.method, r.seed) for r in runs}
+    return [f"{job['preset']}-{m}-s{s}" for s in job["seeds"] for m in job["methods"] if (m, s) not in recorded]
+
+
+def unfinished(setting: str, runs: list[Run]) -> list[str]:
+    missing = missing_runs(setting, runs)
+    if not missing:
+        return []
+    return [f"**Unfinished:** {len(runs)} of {len(runs) + len(missing)} runs recorded; not yet run: "
+            f"{', '.join(f'`{m}`' for m in missing)}. The same sweep command runs them, skipping the recorded "
+            "ones, one pair at a time with `--methods` and `--seeds`.", ""]
+
+
 def epoch_steps(run: Run) -> int:
     return int(run.config.get("preset.epoch_steps", PAPER_EPOCH_STEPS))
 
@@ -39,6 +57,7 @@ def epoch_steps(run: Run) -> int:
 def save_panels(fig: plt.Figure, axes: np.ndarray, path: Path) -> None:
     for ax in axes:
         ax.grid(alpha=0.3)
+        ax.xaxis.set_major_formatter(EngFormatter())  # env steps as 200 k, 1 M: six-digit ticks collide
     axes[0].legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -61,10 +80,11 @@ def plot_evaluations(groups: dict[str, list[Run]], path: Path) -> None:
     for method, runs in groups.items():
         for ax, column in zip(axes, ("return", "success_rate")):
             steps, mean, half = curve(runs, column)
-            ax.plot(steps, mean, marker="o", ms=3, label=f"{method} ({len(runs)} seeds)")
+            ax.plot(steps, mean, marker="o", ms=3, label=f"{method} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
             ax.fill_between(steps, mean - half, mean + half, alpha=0.2)
     axes[0].set(xlabel="env steps", ylabel="mean test return (100 tasks, deterministic)")
-    axes[1].set(xlabel="env steps", ylabel=f"% of test tasks mastered (return > {MASTERED:.0f})")
+    axes[1].set(xlabel="env steps", ylabel=f"% of test tasks mastered (return > {MASTERED:.0f})",
+                ylim=(0, max(10.0, axes[1].get_ylim()[1])))
     save_panels(fig, axes, path)
 
 
@@ -141,6 +161,7 @@ def section(figures: Path, commit: str) -> list[str]:
             "",
             *table(groups),
             "",
+            *unfinished(setting, runs),
             f"The paper at its full budget: {PAPER[setting]}. At {max(steps) / (PAPER_EPOCHS * PAPER_EPOCH_STEPS):.0%} "
             "of that budget the numbers here say how the methods start, not where they end.",
             "",
