@@ -9,7 +9,6 @@ regenerates the whole page.
 """
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import matplotlib
@@ -19,6 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.ticker import EngFormatter  # noqa: E402
 import numpy as np  # noqa: E402
 
+from cpdrl.config import load_job  # noqa: E402
 from reproduce_point_mass import Run, by_method, fmt, load_runs, t_interval  # noqa: E402
 
 SETTINGS = ("trivial", "infeasible")
@@ -36,9 +36,9 @@ def results_dir(setting: str) -> Path:
 
 def missing_runs(setting: str, runs: list[Run]) -> list[str]:
     """Run ids the setting's sweep config asks for that have no record yet: the page says what is unfinished."""
-    job = tomllib.loads(Path(f"configs/stump_tracks_{setting}_reduced.toml").read_text())
+    job = load_job(f"configs/stump_tracks_{setting}_reduced.toml")
     recorded = {(r.method, r.seed) for r in runs}
-    return [f"{job['preset']}-{m}-s{s}" for s in job["seeds"] for m in job["methods"] if (m, s) not in recorded]
+    return [f"{job.preset}-{m}-s{s}" for s in job.seeds for m in job.methods if (m, s) not in recorded]
 
 
 def unfinished(setting: str, runs: list[Run]) -> list[str]:
