@@ -110,8 +110,6 @@ def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
 
 
 def test_a_run_failing_on_the_teacher_stops_alone_and_the_others_finish(tmp_path):
-    import shutil
-
     job, namespace = write_job(tmp_path, epochs=3, methods=("currot", "random"))
     log = open(tmp_path / "launcher.log", "w")
     launcher = subprocess.Popen(cpdrl_command("run", job, "--lease-ms", "2000"), stdout=log, stderr=subprocess.STDOUT)
@@ -119,7 +117,9 @@ def test_a_run_failing_on_the_teacher_stops_alone_and_the_others_finish(tmp_path
     trace = tmp_path / "runs" / failing / "trace.csv"
     try:
         wait_until(lambda: trace.exists() and len(trace.read_text().splitlines()) > 15, 120, "episodes")
-        shutil.rmtree(tmp_path / "runs" / failing)  # its next write fails on the teacher
+        # Moved away in one rename, not deleted file by file: the teacher writes into the directory
+        # meanwhile, and a file it makes between rmtree's unlinks leaves the directory not empty.
+        os.rename(tmp_path / "runs" / failing, tmp_path / "moved-away")  # its next checkpoint write fails
         assert launcher.wait(timeout=300) == 1
     finally:
         if launcher.poll() is None:
