@@ -64,24 +64,24 @@ def save_panels(fig: plt.Figure, axes: np.ndarray, path: Path) -> None:
     plt.close(fig)
 
 
-def curve(runs: list[Run], column: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Env steps, mean and 95 % half-width over runs of an evaluation column (runs cut to the shortest)."""
+def curve(runs: list[Run], column: str) -> tuple[np.ndarray, np.ndarray]:
+    """Env steps and the per-run values (runs × evaluations) of an evaluation column, runs cut to the shortest."""
     length = min(len(r.evaluations["epoch"]) for r in runs)
     values = np.stack([r.evaluations[column][:length] for r in runs])
-    if column == "success_rate":
-        values = 100 * values
-    stats_ = [t_interval(values[:, i]) for i in range(length)]
-    return (runs[0].evaluations["env_steps"][:length], np.array([s[0] for s in stats_]),
-            np.nan_to_num(np.array([s[1] for s in stats_])))
+    return runs[0].evaluations["env_steps"][:length], 100 * values if column == "success_rate" else values
 
 
 def plot_evaluations(groups: dict[str, list[Run]], path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
     for method, runs in groups.items():
         for ax, column in zip(axes, ("return", "success_rate")):
-            steps, mean, half = curve(runs, column)
-            ax.plot(steps, mean, marker="o", ms=3, label=f"{method} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
-            ax.fill_between(steps, mean - half, mean + half, alpha=0.2)
+            steps, values = curve(runs, column)
+            line, = ax.plot(steps, values.mean(axis=0), marker="o", ms=3,
+                            label=f"{method} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+            # The seeds' range, not a t-band: at 2 seeds a 95 % t-band is ±9 standard deviations wide.
+            ax.fill_between(steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.15)
+            for seed_values in values if len(runs) > 1 else []:
+                ax.plot(steps, seed_values, color=line.get_color(), lw=0.7, alpha=0.6)
     axes[0].set(xlabel="env steps", ylabel="mean test return (100 tasks, deterministic)")
     axes[1].set(xlabel="env steps", ylabel=f"% of test tasks mastered (return > {MASTERED:.0f})",
                 ylim=(0, max(10.0, axes[1].get_ylim()[1])))
@@ -118,7 +118,7 @@ def table(groups: dict[str, list[Run]]) -> list[str]:
     for method, runs in groups.items():
         final = np.array([r.evaluations["return"][-1] for r in runs])
         mastered = np.array([100 * r.evaluations["success_rate"][-1] for r in runs])
-        _, mean, _ = curve(runs, "return")
+        mean = curve(runs, "return")[1].mean(axis=0)
         best = int(np.nanargmax(mean))
         updates = [len(r.metrics.get("episodes", [])) for r in runs]
         wall = np.mean([r.record["wall_time_s"] for r in runs]) / 60
@@ -166,7 +166,7 @@ def section(figures: Path, commit: str) -> list[str]:
             "of that budget the numbers here say how the methods start, not where they end.",
             "",
             f"![evaluation](figures/{returns_png})\n\n*Test return and share of test tasks mastered over env "
-            f"steps, mean and 95 % band over seeds. {caption}.*",
+            f"steps: the mean over seeds, each seed as a thin line and their range shaded (the table gives 95 % t-intervals). {caption}.*",
             "",
             f"![curriculum](figures/{curriculum_png})\n\n*The curriculum: median stump height and spacing of the "
             f"contexts dealt, per fifth of an epoch, mean over seeds. {caption}.*",
