@@ -36,9 +36,9 @@ def results_dir(setting: str) -> Path:
 
 def missing_runs(setting: str, runs: list[Run]) -> list[str]:
     """Run ids the setting's sweep config asks for that have no record yet: the page says what is unfinished."""
-    job = load_job(f"configs/stump_tracks_{setting}_reduced.toml")
-    recorded = {(r.method, r.seed) for r in runs}
-    return [f"{job.preset}-{m}-s{s}" for s in job.seeds for m in job.methods if (m, s) not in recorded]
+    recorded = {r.run_id for r in runs}
+    return [spec.run_id for spec in load_job(f"configs/stump_tracks_{setting}_reduced.toml").runs()
+            if spec.run_id not in recorded]
 
 
 def unfinished(setting: str, runs: list[Run]) -> list[str]:

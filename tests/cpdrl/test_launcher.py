@@ -119,7 +119,7 @@ def test_a_run_failing_on_the_teacher_stops_alone_and_the_others_finish(tmp_path
         wait_until(lambda: trace.exists() and len(trace.read_text().splitlines()) > 15, 120, "episodes")
         # Moved away in one rename, not deleted file by file: the teacher writes into the directory
         # meanwhile, and a file it makes between rmtree's unlinks leaves the directory not empty.
-        os.rename(tmp_path / "runs" / failing, tmp_path / "moved-away")  # its next checkpoint write fails
+        os.rename(tmp_path / "runs" / failing, tmp_path / "moved-away")  # its next write by path fails
         assert launcher.wait(timeout=300) == 1
     finally:
         if launcher.poll() is None:
