@@ -17,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.ticker import EngFormatter  # noqa: E402
 import numpy as np  # noqa: E402
+from scipy import stats  # noqa: E402
 
 from cpdrl.config import load_job  # noqa: E402
 from reproduce_point_mass import Run, by_method, fmt, load_runs, t_interval  # noqa: E402
@@ -24,6 +25,8 @@ from reproduce_point_mass import Run, by_method, fmt, load_runs, t_interval  # n
 SETTINGS = ("trivial", "infeasible")
 PAPER_EPOCH_STEPS, PAPER_EPOCHS = 50_000, 40
 MASTERED = 230.0
+LAST_EVALUATIONS = 5  # the late window of the comparisons: less noisy than the final evaluation alone
+PAIRS = (("cp_drl", "currot"), ("cp_drl", "random"), ("currot", "random"))
 PAPER = {  # ALGORITHM.md section 5 (mean test return; the paper's own budget of 2·10^6 steps)
     "trivial": "CP-DRL 93.82 ± 8.12 (5 seeds), CURROT slightly higher at the end",
     "infeasible": "CP-DRL best 130.61 ± 9.32 mid-training, final 101.85 ± 13.87; CURROT final 123.58 ± 5.72 (3 seeds)",
@@ -130,6 +133,29 @@ def table(groups: dict[str, list[Run]]) -> list[str]:
     return lines
 
 
+def comparisons(groups: dict[str, list[Run]]) -> list[str]:
+    """Welch tests of each method against the other and against the `random` floor, per seed metric."""
+    metrics = (
+        ("final test return", lambda r: r.evaluations["return"][-1]),
+        (f"mean test return over the last {LAST_EVALUATIONS} evaluations",
+         lambda r: float(np.mean(r.evaluations["return"][-LAST_EVALUATIONS:]))),
+    )
+    lines = []
+    for label, metric in metrics:
+        for first, second in PAIRS:
+            if first not in groups or second not in groups:
+                continue
+            a = np.array([metric(r) for r in groups[first]])
+            b = np.array([metric(r) for r in groups[second]])
+            if a.size < 2 or b.size < 2:
+                lines.append(f"- {label}, {first} − {second}: too few seeds for a Welch test.")
+                continue
+            t, p = stats.ttest_ind(a, b, equal_var=False)
+            lines.append(f"- {label}, {first} − {second} = {a.mean() - b.mean():+.1f}, Welch t = {t:.2f}, "
+                         f"p = {p:.2f} ({a.size} vs {b.size} seeds)")
+    return lines + [""] if lines else []
+
+
 def section(figures: Path, commit: str) -> list[str]:
     """The page's Stump Tracks part: one subsection per setting that has records."""
     lines = ["# BipedalWalker stump tracks (SAC): reduced-budget comparison", ""]
@@ -161,6 +187,7 @@ def section(figures: Path, commit: str) -> list[str]:
             "",
             *table(groups),
             "",
+            *comparisons(groups),
             *unfinished(setting, runs),
             f"The paper at its full budget: {PAPER[setting]}. At {max(steps) / (PAPER_EPOCHS * PAPER_EPOCH_STEPS):.0%} "
             "of that budget the numbers here say how the methods start, not where they end.",
