@@ -33,6 +33,12 @@ PAPER = {  # ALGORITHM.md section 5 (mean test return; the paper's own budget of
 }
 
 
+def notes(setting: str) -> list[str]:
+    """The hand-written reading of a setting's results, kept beside the script so a rerun keeps it."""
+    path = Path(__file__).with_name(f"stump_tracks_{setting}_notes.md")
+    return [path.read_text(), ""] if path.exists() else []
+
+
 def results_dir(setting: str) -> Path:
     return Path(f"results/stump_tracks_{setting}_reduced")
 
@@ -198,6 +204,7 @@ def section(figures: Path, commit: str) -> list[str]:
             f"![curriculum](figures/{curriculum_png})\n\n*The curriculum: median stump height and spacing of the "
             f"contexts dealt, per fifth of an epoch, mean over seeds. {caption}.*",
             "",
+            *notes(setting),
         ]
     if not found:
         lines += ["(No records yet: the comparison is run with `cpdrl sweep configs/stump_tracks_trivial_reduced.toml "
