@@ -295,6 +295,16 @@ def summary_table(groups: dict[str, list[Run]]) -> list[str]:
     return lines
 
 
+def welch_test(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float, int, int] | None:
+    """Mean difference, Welch t, p and seed counts of two per-seed samples, non-finite values left out;
+    None when either side has fewer than 2 seeds."""
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if a.size < 2 or b.size < 2:
+        return None
+    t, p = stats.ttest_ind(a, b, equal_var=False)
+    return a.mean() - b.mean(), t, p, a.size, b.size
+
+
 def welch(groups: dict[str, list[Run]]) -> list[str]:
     if "cp_drl" not in groups or "currot" not in groups:
         return ["(Welch test: needs both cp_drl and currot records.)"]
@@ -304,14 +314,12 @@ def welch(groups: dict[str, list[Run]]) -> list[str]:
         ("mean over epochs 150–195", lambda r: window_mean(r, LATE_EPOCHS)),
         (f"mean over epochs {EARLY_EPOCHS[0]}–{EARLY_EPOCHS[1]} (speed)", lambda r: window_mean(r, EARLY_EPOCHS)),
     ):
-        a = np.array([metric(r) for r in groups["cp_drl"]])
-        b = np.array([metric(r) for r in groups["currot"]])
-        a, b = a[np.isfinite(a)], b[np.isfinite(b)]
-        if a.size < 2 or b.size < 2:
+        test = welch_test(np.array([metric(r) for r in groups["cp_drl"]]), np.array([metric(r) for r in groups["currot"]]))
+        if test is None:
             lines.append(f"- {label}: too few seeds for a Welch test.")
             continue
-        t, p = stats.ttest_ind(a, b, equal_var=False)
-        lines.append(f"- {label}: CP-DRL − CURROT = {a.mean() - b.mean():+.2f}, Welch t = {t:.2f}, p = {p:.3f} ({a.size} vs {b.size} seeds)")
+        difference, t, p, n_a, n_b = test
+        lines.append(f"- {label}: CP-DRL − CURROT = {difference:+.2f}, Welch t = {t:.2f}, p = {p:.3f} ({n_a} vs {n_b} seeds)")
     return lines
 
 

@@ -17,10 +17,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.ticker import EngFormatter  # noqa: E402
 import numpy as np  # noqa: E402
-from scipy import stats  # noqa: E402
 
 from cpdrl.config import load_job  # noqa: E402
-from reproduce_point_mass import Run, by_method, fmt, load_runs, t_interval  # noqa: E402
+from reproduce_point_mass import Run, by_method, fmt, load_runs, t_interval, welch_test  # noqa: E402
 
 SETTINGS = ("trivial", "infeasible")
 PAPER_EPOCH_STEPS, PAPER_EPOCHS = 50_000, 40
@@ -151,14 +150,13 @@ def comparisons(groups: dict[str, list[Run]]) -> list[str]:
         for first, second in PAIRS:
             if first not in groups or second not in groups:
                 continue
-            a = np.array([metric(r) for r in groups[first]])
-            b = np.array([metric(r) for r in groups[second]])
-            if a.size < 2 or b.size < 2:
+            test = welch_test(np.array([metric(r) for r in groups[first]]), np.array([metric(r) for r in groups[second]]))
+            if test is None:
                 lines.append(f"- {label}, {first} − {second}: too few seeds for a Welch test.")
                 continue
-            t, p = stats.ttest_ind(a, b, equal_var=False)
-            lines.append(f"- {label}, {first} − {second} = {a.mean() - b.mean():+.1f}, Welch t = {t:.2f}, "
-                         f"p = {p:.2f} ({a.size} vs {b.size} seeds)")
+            difference, t, p, n_a, n_b = test
+            lines.append(f"- {label}, {first} − {second} = {difference:+.1f}, Welch t = {t:.2f}, "
+                         f"p = {p:.2f} ({n_a} vs {n_b} seeds)")
     return lines + [""] if lines else []
 
 
