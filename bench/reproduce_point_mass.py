@@ -1,6 +1,6 @@
 """Point Mass reproduction report: reads the run records in results/point_mass/ (and the
-investigation's in results/point_mass_investigation/<variant>/) and writes docs/RESULTS.md and its
-figures in docs/figures/.
+investigation's in results/point_mass_investigation/<variant>/) and writes the Point Mass section of
+docs/RESULTS.md, the page's other sections kept (bench/results_page.py), and its figures in docs/figures/.
 
     python bench/reproduce_point_mass.py [--results results/point_mass] [--out docs]
 
@@ -11,12 +11,6 @@ the figures and the tables can be redone from a fresh clone.
 from __future__ import annotations
 
 import argparse
-import csv
-import gzip
-import io
-import json
-import subprocess
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import matplotlib
@@ -24,9 +18,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from scipy import stats  # noqa: E402
 
+from cpdrl.records import current_commit  # noqa: E402
 from protocol.presets import POINT_MASS  # noqa: E402
+from report_stats import METHOD_ORDER, Run, by_method, fmt, load_runs, t_interval, welch_test  # noqa: E402
+from results_page import POINT_MASS as TITLE, write_section  # noqa: E402
 
 EPOCH_STEPS = 4096
 FINAL_EPOCH = 195
@@ -40,7 +36,6 @@ PAPER = {  # ALGORITHM.md section 5 / the paper's Experiments section: mean ± 9
     "random": "(plot only)",
     "default": "(plot only)",
 }
-METHOD_ORDER = ("cp_drl", "currot", "random", "default")
 NOTES = Path(__file__).with_name("point_mass_notes.md")
 INVESTIGATION = Path("results/point_mass_investigation")
 PLATEAU_EPOCHS = (75, 95)  # the investigation's 100-epoch runs: past the plateau of the 200-epoch curves
@@ -55,107 +50,22 @@ VARIANTS = {  # what each configs/point_mass_investigation/<variant>.toml change
 BASELINE_NAMES = {"bootstrap": "bootstrap on", "default": "project default"}
 
 
-def read_csv_text(text: str) -> dict[str, np.ndarray]:
-    rows = list(csv.DictReader(io.StringIO(text)))
-    columns: dict[str, np.ndarray] = {}
-    for name in rows[0] if rows else []:
-        try:
-            columns[name] = np.array([_number(r[name]) for r in rows])
-        except ValueError:
-            continue
-    return columns
+def trace_epochs(run: Run) -> np.ndarray:
+    """The epoch each episode of the run's trace started in."""
+    return (np.cumsum(run.trace["length"]) - run.trace["length"]) // EPOCH_STEPS
 
 
-def _number(text: str) -> float:
-    if text in ("True", "False"):
-        return float(text == "True")
-    return float(text) if text else float("nan")
-
-
-def read_table(path: Path) -> dict[str, np.ndarray]:
-    if path.with_suffix(path.suffix + ".gz").exists():
-        return read_csv_text(gzip.open(path.with_suffix(path.suffix + ".gz"), "rt").read())
-    return read_csv_text(path.read_text()) if path.exists() else {}
-
-
-@dataclass
-class Run:
-    run_id: str
-    method: str
-    seed: int
-    config: dict
-    record: dict
-    evaluations: dict[str, np.ndarray]
-    metrics: dict[str, np.ndarray]
-    trace: dict[str, np.ndarray]
-    particles: dict[str, np.ndarray] = field(default_factory=dict)
-
-    def returns_at(self, epochs: np.ndarray) -> np.ndarray:
-        lookup = dict(zip(self.evaluations["epoch"].astype(int), self.evaluations["return"]))
-        return np.array([lookup.get(int(e), np.nan) for e in epochs])
-
-    @property
-    def trace_epochs(self) -> np.ndarray:
-        return (np.cumsum(self.trace["length"]) - self.trace["length"]) // EPOCH_STEPS
-
-    def threshold_epoch(self) -> float:
-        m = self.metrics
-        if "curriculum/threshold_reached" not in m:
-            return float("nan")
-        opened = np.flatnonzero(m["curriculum/threshold_reached"] > 0)
-        return float(m["env_steps"][opened[0]] // EPOCH_STEPS) if opened.size else float("nan")
-
-    def first_epoch_reaching(self, value: float) -> float:
-        hit = np.flatnonzero(self.evaluations["return"] >= value)
-        return float(self.evaluations["epoch"][hit[0]]) if hit.size else float("nan")
-
-
-def load_runs(results: Path) -> list[Run]:
-    runs = []
-    for record_file in sorted(results.glob("*/record.json")):
-        d = record_file.parent
-        config = json.loads((d / "config.json").read_text())["config"]
-        runs.append(Run(
-            d.name, config["method"], int(config["seed"]), config, json.loads(record_file.read_text()),
-            read_table(d / "evaluations.csv"), read_table(d / "metrics.csv"), read_table(d / "trace.csv"),
-            read_table(d / "particles.csv"),
-        ))
-    return runs
-
-
-def by_method(runs: list[Run]) -> dict[str, list[Run]]:
-    groups: dict[str, list[Run]] = {}
-    for run in runs:
-        groups.setdefault(run.method, []).append(run)
-    return {m: sorted(groups[m], key=lambda r: r.seed) for m in METHOD_ORDER if m in groups}
-
-
-def t_interval(values: np.ndarray) -> tuple[float, float]:
-    """Mean and the half-width of its 95 % t-interval over seeds (nan half-width with one seed)."""
-    values = values[np.isfinite(values)]
-    if values.size == 0:
-        return float("nan"), float("nan")
-    if values.size == 1:
-        return float(values[0]), float("nan")
-    half = stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / np.sqrt(values.size)
-    return float(values.mean()), float(half)
-
-
-def fmt(mean: float, half: float, digits: int = 2) -> str:
-    if not np.isfinite(mean):
-        return "–"
-    return f"{mean:.{digits}f}" + (f" ± {half:.{digits}f}" if np.isfinite(half) else "")
-
-
-def commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+def threshold_epoch(run: Run) -> float:
+    """The epoch of the first update whose batch passed CURROT's threshold (nan: never, or no gate)."""
+    m = run.metrics
+    if "curriculum/threshold_reached" not in m:
+        return float("nan")
+    opened = np.flatnonzero(m["curriculum/threshold_reached"] > 0)
+    return float(m["env_steps"][opened[0]] // EPOCH_STEPS) if opened.size else float("nan")
 
 
 def caption(figure: str) -> str:
-    return f"`python bench/reproduce_point_mass.py` at commit {commit()}, from the records in results/point_mass/"
+    return f"`python bench/reproduce_point_mass.py` at commit {current_commit()}, from the records in results/point_mass/"
 
 
 # --- figures -------------------------------------------------------------------------------------
@@ -188,7 +98,7 @@ def plot_returns(groups: dict[str, list[Run]], path: Path, dashed: dict[str, lis
 
 def distances_by_epoch(run: Run) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per epoch: median | |gate_pos| - 3 | and median |gate_width - 0.5| of the contexts dealt."""
-    epochs = run.trace_epochs
+    epochs = trace_epochs(run)
     pos = np.abs(np.abs(run.trace["gate_pos"]) - TARGET_POS)
     width = np.abs(run.trace["gate_width"] - TARGET_WIDTH)
     grid = np.arange(int(epochs.max()) + 1) if epochs.size else np.zeros(0, int)
@@ -295,16 +205,6 @@ def summary_table(groups: dict[str, list[Run]]) -> list[str]:
     return lines
 
 
-def welch_test(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float, int, int] | None:
-    """Mean difference, Welch t, p and seed counts of two per-seed samples, non-finite values left out;
-    None when either side has fewer than 2 seeds."""
-    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
-    if a.size < 2 or b.size < 2:
-        return None
-    t, p = stats.ttest_ind(a, b, equal_var=False)
-    return a.mean() - b.mean(), t, p, a.size, b.size
-
-
 def welch(groups: dict[str, list[Run]]) -> list[str]:
     if "cp_drl" not in groups or "currot" not in groups:
         return ["(Welch test: needs both cp_drl and currot records.)"]
@@ -333,7 +233,7 @@ def per_run_table(runs: list[Run]) -> list[str]:
         min_ret = f"{m['curriculum/min_ret'][0]:.2f}" if "curriculum/min_ret" in m else "–"
         cm = m.get("cp_drl/causal_misalignment")
         bonus = f"{np.mean(cm[:10]):.2f} / {np.mean(cm[-10:]):.2f} / {np.mean(cm):.2f}" if cm is not None else "–"
-        gate = run.threshold_epoch()
+        gate = threshold_epoch(run)
         final = run.returns_at(np.array([FINAL_EPOCH]))[0]
         lines.append(f"| {run.run_id} | {min_ret} | {'–' if not np.isfinite(gate) else int(gate)} | {bonus} | {fmt(final, np.nan)} |")
     return lines
@@ -371,7 +271,7 @@ def investigation_table(baselines: dict[str, list[Run]], root: Path) -> list[str
             firsts = np.array([r.first_epoch_reaching(RETURN_MARK) for r in group])
             reached = firsts[np.isfinite(firsts)]
             first = f"{np.median(reached):.0f}; {int(np.sum(~np.isfinite(firsts)))}" if reached.size else f"–; {len(group)}"
-            gates = np.array([r.threshold_epoch() for r in group])
+            gates = np.array([threshold_epoch(r) for r in group])
             gate = f"{np.nanmedian(gates):.0f}" if np.isfinite(gates).any() else "–"
             bonus = [np.mean(r.metrics["cp_drl/causal_misalignment"]) for r in group if "cp_drl/causal_misalignment" in r.metrics]
             lines.append(
@@ -401,7 +301,8 @@ def prefix_check(default: list[Run], bootstrap_off: list[Run]) -> list[str]:
 
 
 def write_page(runs: list[Run], out: Path, bootstrap: list[Run], investigation: Path = INVESTIGATION) -> Path:
-    """The page from the project-default records (`runs`), the bootstrap-on records and the variants'."""
+    """The page's Point Mass section from the project-default records (`runs`), the bootstrap-on records
+    and the variants'; the page's other sections stay as they are."""
     figures = out / "figures"
     figures.mkdir(parents=True, exist_ok=True)
     groups = by_method(runs)
@@ -410,10 +311,10 @@ def write_page(runs: list[Run], out: Path, bootstrap: list[Run], investigation: 
     plot_particles(groups, figures / "pm_particles.png")
     plot_bonus(groups, figures / "pm_bonus.png", delta=POINT_MASS.currot.delta)
     machine = runs[0].record.get("machine", {}) if runs else {}
-    page = [
-        "# Point Mass: our implementation against the paper",
+    section = [
+        TITLE,
         "",
-        f"Generated by `python bench/reproduce_point_mass.py` at commit {commit()} from the {len(runs)} run records in",
+        f"Generated by `python bench/reproduce_point_mass.py` at commit {current_commit()} from the {len(runs)} run records in",
         "`results/point_mass/` (made by `cpdrl sweep configs/point_mass_paper.toml --methods cp_drl,currot --seeds 1-10`",
         "and `... --methods random,default --seeds 1-3`; each record names the commit that trained it), at the project",
         "defaults: PPO as the reference's SB3 1.3.0 ran it, with no bootstrap at the time limit (see the investigation",
@@ -466,13 +367,8 @@ def write_page(runs: list[Run], out: Path, bootstrap: list[Run], investigation: 
         "",
     ]
     if NOTES.exists():  # the hand-written analysis, kept beside the script so a rerun keeps it
-        page += [NOTES.read_text()]
-    from reproduce_stump_tracks import section
-
-    page += ["", *section(figures, commit())]
-    path = out / "RESULTS.md"
-    path.write_text("\n".join(page))
-    return path
+        section += [NOTES.read_text()]
+    return write_section(out / "RESULTS.md", [*section, ""])  # a blank line between the notes and the next section
 
 
 def main() -> None:

@@ -1,14 +1,15 @@
 """Stump Tracks report: the reduced-budget comparison's section of docs/RESULTS.md and its figures.
 
-    python bench/reproduce_stump_tracks.py      # rewrites docs/RESULTS.md (Point Mass part included)
+    python bench/reproduce_stump_tracks.py [--out docs]     # its section of docs/RESULTS.md
 
 Reads the run records in results/stump_tracks_<setting>_reduced/, made by `cpdrl sweep
-configs/stump_tracks_<setting>_reduced.toml --results results/stump_tracks_<setting>_reduced`. The
-page is one file: bench/reproduce_point_mass.py writes it and calls `section()` here, so either script
-regenerates the whole page.
+configs/stump_tracks_<setting>_reduced.toml --results results/stump_tracks_<setting>_reduced`. Only
+this section is rewritten: the page's others (Point Mass, by bench/reproduce_point_mass.py) stay as
+they are, see bench/results_page.py.
 """
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import matplotlib
@@ -19,7 +20,9 @@ from matplotlib.ticker import EngFormatter  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cpdrl.config import load_job  # noqa: E402
-from reproduce_point_mass import Run, by_method, fmt, load_runs, t_interval, welch_test  # noqa: E402
+from cpdrl.records import current_commit  # noqa: E402
+from report_stats import Run, by_method, fmt, load_runs, t_interval, welch_test  # noqa: E402
+from results_page import STUMP_TRACKS as TITLE, write_section  # noqa: E402
 
 SETTINGS = ("trivial", "infeasible")
 PAPER_EPOCH_STEPS, PAPER_EPOCHS = 50_000, 40
@@ -161,8 +164,8 @@ def comparisons(groups: dict[str, list[Run]]) -> list[str]:
 
 
 def section(figures: Path, commit: str) -> list[str]:
-    """The page's Stump Tracks part: one subsection per setting that has records."""
-    lines = ["# BipedalWalker stump tracks (SAC): reduced-budget comparison", ""]
+    """The page's Stump Tracks section: one subsection per setting that has records."""
+    lines = [TITLE, ""]
     found = False
     for setting in SETTINGS:
         runs = load_runs(results_dir(setting))
@@ -211,9 +214,12 @@ def section(figures: Path, commit: str) -> list[str]:
 
 
 def main() -> None:
-    import reproduce_point_mass
-
-    reproduce_point_mass.main()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="docs")
+    args = parser.parse_args()
+    figures = Path(args.out) / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    print(f"wrote {write_section(Path(args.out) / 'RESULTS.md', section(figures, current_commit()))}")
 
 
 if __name__ == "__main__":

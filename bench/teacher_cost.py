@@ -21,14 +21,14 @@ from typing import Any, Callable
 
 import numpy as np
 import torch
-from torch import Tensor, nn
 
 from protocol.episode import Episode
 from protocol.presets import POINT_MASS, Preset
 from teacher_service.curricula.cp_drl import CPDRL, make_cp_drl
 from teacher_service.curricula.currot import Currot, make_currot
 from teacher_service.curricula.nadaraya_watson import NadarayaWatson
-from teacher_service.ensembles import COMPONENTS, CausalEnsembles, component_data
+from teacher_service.ensemble_reference import ReferenceEnsembles
+from teacher_service.ensembles import CausalEnsembles
 
 RESULTS = Path(__file__).parent / "results"
 BIPEDAL_SIZED = replace(POINT_MASS, name="bipedal_sized", state_dim=24, action_dim=4, max_episode_steps=2000)
@@ -188,80 +188,19 @@ def currot_update_cost(preset: Preset, timed: int) -> dict[str, Any]:
 # -- (c) batched ensemble against K separate models -------------------------------------------------
 
 
-class LoopMLP(nn.Module):
-    def __init__(self, in_dim: int, hidden: int, out_dim: int) -> None:
-        super().__init__()
-        self.hidden, self.output = nn.Linear(in_dim, hidden), nn.Linear(hidden, out_dim)
-
-    def forward(self, x: Tensor) -> Tensor:
-        return self.output(torch.relu(self.hidden(x)))
-
-
-class LoopVAE(nn.Module):
-    def __init__(self, x_dim: int, latent: int, beta: float) -> None:
-        super().__init__()
-        self.latent, self.beta = latent, beta
-        self.encoder, self.decoder = nn.Linear(x_dim, 2 * latent), nn.Linear(latent, x_dim)
-
-    def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
-        """The sampled reconstruction and the paper's loss: per-sample squared error + beta * KL, averaged."""
-        mu, logvar = self.encoder(x).chunk(2, dim=-1)
-        recon = self.decoder(mu + torch.randn_like(mu) * torch.exp(0.5 * logvar))
-        kl = -0.5 * (1 + logvar - mu.pow(2) - logvar.exp()).sum(dim=1)
-        return recon, ((recon - x).pow(2).sum(dim=1) + self.beta * kl).mean()
-
-
-class LoopEnsembles:
-    """The reference's layout (ALGORITHM.md 2.4): 4 x K separate models, each with its own Adam; per
-    member a forward on the whole episode, then zero_grad, backward and one step."""
-
-    def __init__(self, preset: Preset) -> None:
-        s, joint = preset.cp_drl, preset.state_dim + preset.action_dim
-        build: dict[str, Callable[[], nn.Module]] = {
-            "state": lambda: LoopVAE(preset.state_dim, s.state_latent, s.beta),
-            "transition": lambda: LoopMLP(joint, s.transition_hidden, preset.state_dim),
-            "action": lambda: LoopVAE(preset.action_dim, s.action_latent, s.beta),
-            "reward": lambda: LoopMLP(joint, s.reward_hidden, 1),
-        }
-        self.settings = s
-        self.members = {name: [build[name]() for _ in range(s.ensemble_size)] for name in COMPONENTS}
-        self.optimisers = {
-            name: [torch.optim.Adam(m.parameters(), lr=s.learning_rate) for m in models]
-            for name, models in self.members.items()
-        }
-
-    def observe(self, episode: Episode) -> dict[str, float]:
-        data = component_data(episode, self.settings.alignment)
-        scores = {}
-        for name in COMPONENTS:
-            inputs, targets = data[name]
-            predictions = []
-            for model, optimiser in zip(self.members[name], self.optimisers[name]):
-                if isinstance(model, LoopVAE):
-                    prediction, loss = model(inputs)
-                else:
-                    prediction = model(inputs)
-                    loss = nn.functional.mse_loss(prediction, targets)
-                predictions.append(prediction.detach())
-                optimiser.zero_grad()
-                loss.backward()
-                optimiser.step()
-            scores[name] = torch.stack(predictions).std(dim=0).mean().item()
-        return scores
-
-
 def batched_vs_loop(preset: Preset, rounds: int, per_round: int, warmup: int) -> dict[str, Any]:
+    """`CausalEnsembles.observe` against the reference's loop over 4 x K separate models and optimisers."""
     rng = np.random.default_rng(2)
     episodes = [random_episode(preset, rng) for _ in range(per_round)]
     batched = CausalEnsembles(preset.state_dim, preset.action_dim, preset.cp_drl, torch.Generator().manual_seed(0))
-    loop = LoopEnsembles(preset)
+    loop, noise = ReferenceEnsembles(batched), torch.Generator().manual_seed(1)
     for episode in episodes[:warmup]:
         batched.observe(episode)
-        loop.observe(episode)
+        loop.observe(episode, noise)
     batched_s, loop_s, ratios = [], [], []
     for _ in range(rounds):
         b = [seconds(lambda: batched.observe(episode)) for episode in episodes]
-        lp = [seconds(lambda: loop.observe(episode)) for episode in episodes]
+        lp = [seconds(lambda: loop.observe(episode, noise)) for episode in episodes]
         batched_s += b
         loop_s += lp
         ratios.append(float(np.median(lp) / np.median(b)))

@@ -1,4 +1,5 @@
-"""CP-DRL's batched ensembles against K plain nn.Linear models, and their schedule, data and state."""
+"""CP-DRL's batched ensembles against K plain nn.Linear models (teacher_service/ensemble_reference.py),
+and their schedule, data and state."""
 from __future__ import annotations
 
 import io
@@ -7,11 +8,11 @@ import math
 import numpy as np
 import pytest
 import torch
-from torch import nn
 from torch.testing import assert_close
 
 from protocol.episode import Episode
 from protocol.presets import CPDRLSettings
+from teacher_service.ensemble_reference import ReferenceEnsembles, reference_vae_loss
 from teacher_service.ensembles import COMPONENTS, BatchedLinear, BetaVAEEnsemble, CausalEnsembles, component_data
 
 STATE_DIM, ACTION_DIM = 4, 2
@@ -50,104 +51,6 @@ def parameters(ensembles: CausalEnsembles) -> dict[str, torch.Tensor]:
 def gradients(ensembles: CausalEnsembles) -> dict[str, torch.Tensor]:
     """The last step's gradients: Adam hides a mis-scaled loss, these do not."""
     return {name: p.grad.clone() for name, p in ensembles.models.named_parameters()}
-
-
-# --- plain per-member reference models ---------------------------------------------------------------
-
-
-class ReferenceMLP(nn.Module):
-    def __init__(self, in_dim: int, hidden: int, out_dim: int):
-        super().__init__()
-        self.hidden, self.output = nn.Linear(in_dim, hidden), nn.Linear(hidden, out_dim)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.output(torch.relu(self.hidden(x)))
-
-
-class ReferenceVAE(nn.Module):
-    def __init__(self, x_dim: int, latent: int):
-        super().__init__()
-        self.encoder, self.decoder = nn.Linear(x_dim, 2 * latent), nn.Linear(latent, x_dim)
-
-    def forward(self, x: torch.Tensor, noise: torch.Tensor):
-        mu, logvar = self.encoder(x).chunk(2, dim=-1)
-        return self.decoder(mu + noise * torch.exp(logvar / 2)), mu, logvar
-
-
-def reference_vae_loss(recon, x, mu, logvar, kind: str, beta: float) -> torch.Tensor:
-    kl = -0.5 * (1 + logvar - mu.pow(2) - logvar.exp())
-    if kind == "paper":
-        return (recon - x).pow(2).sum(dim=1).mean() + beta * kl.sum(dim=1).mean()
-    return nn.functional.mse_loss(recon, x) + 1.0 * kl.sum()
-
-
-def copy_member(batched: nn.Module, reference: nn.Module, member: int) -> None:
-    """Give a plain model member `member`'s initial weights (nn.Linear stores [out, in])."""
-    with torch.no_grad():
-        for name, layer in reference.named_children():
-            source = getattr(batched, name)
-            layer.weight.copy_(source.weight[member].T)
-            layer.bias.copy_(source.bias[member, 0])
-
-
-class ReferenceEnsembles:
-    """CP-DRL as the reference code runs it: 4 x K separate models, each with its own Adam."""
-
-    def __init__(self, ensembles: CausalEnsembles):
-        s = ensembles.settings
-        self.settings, k = s, s.ensemble_size
-        build = {
-            "state": lambda: ReferenceVAE(STATE_DIM, s.state_latent),
-            "transition": lambda: ReferenceMLP(STATE_DIM + ACTION_DIM, s.transition_hidden, STATE_DIM),
-            "action": lambda: ReferenceVAE(ACTION_DIM, s.action_latent),
-            "reward": lambda: ReferenceMLP(STATE_DIM + ACTION_DIM, s.reward_hidden, 1),
-        }
-        self.members = {name: [build[name]() for _ in range(k)] for name in COMPONENTS}
-        for name, models in self.members.items():
-            for m, model in enumerate(models):
-                copy_member(ensembles.models[name], model, m)
-        self.optimisers = {
-            name: [torch.optim.Adam(model.parameters(), lr=s.learning_rate) for model in models]
-            for name, models in self.members.items()
-        }
-
-    def observe(self, episode: Episode, noise_generator: torch.Generator) -> dict[str, float]:
-        data = component_data(episode, self.settings.alignment)
-        latent = {"state": self.settings.state_latent, "action": self.settings.action_latent}
-        k = self.settings.ensemble_size
-        scores = {}
-        for name in COMPONENTS:
-            inputs, targets = data[name]
-            if name in latent:  # the batched module draws [K, T, latent] at once, member-major
-                noise = torch.randn(k, inputs.shape[0], latent[name], generator=noise_generator)
-            predictions = []
-            for m, (model, optimiser) in enumerate(zip(self.members[name], self.optimisers[name])):
-                if name in latent:
-                    recon, mu, logvar = model(inputs, noise[m])
-                    loss = reference_vae_loss(recon, targets, mu, logvar, self.settings.vae_loss, self.settings.beta)
-                    prediction = recon if self.settings.vae_prediction == "sample" else model.decoder(mu)
-                else:
-                    prediction = model(inputs)
-                    loss = nn.functional.mse_loss(prediction, targets)
-                predictions.append(prediction.detach())
-                optimiser.zero_grad()
-                loss.backward()
-                optimiser.step()
-            scores[name] = torch.stack(predictions).std(dim=0).mean().item()
-        return scores
-
-    def stacked(self, gradients: bool = False) -> dict[str, torch.Tensor]:
-        """Weights (or their last gradients) in the batched layout, keyed like CausalEnsembles.models."""
-        def value(p: torch.Tensor) -> torch.Tensor:
-            return p.grad if gradients else p.detach()
-
-        stacked = {}
-        for name, models in self.members.items():
-            for layer in dict(models[0].named_children()):
-                layers = [getattr(model, layer) for model in models]
-                stacked[f"{name}.{layer}.weight"] = torch.stack([value(l.weight).T for l in layers])
-                stacked[f"{name}.{layer}.bias"] = torch.stack([value(l.bias)[None] for l in layers])
-        return stacked
 
 
 # --- tests ---------------------------------------------------------------------------------------------

@@ -1,0 +1,115 @@
+"""What the reproduce reports share: the run records of a results folder, grouped by method, and the
+statistics over seeds they print (95 % t-intervals, Welch tests).
+
+The reports are scripts in bench/ and import this by name, as `python bench/<report>.py` puts bench/
+on the path.
+"""
+from __future__ import annotations
+
+import csv
+import gzip
+import io
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+METHOD_ORDER = ("cp_drl", "currot", "random", "default")
+
+
+def read_csv_text(text: str) -> dict[str, np.ndarray]:
+    """The numeric columns of a CSV (booleans as 0/1, empty cells as nan); other columns left out."""
+    rows = list(csv.DictReader(io.StringIO(text)))
+    columns: dict[str, np.ndarray] = {}
+    for name in rows[0] if rows else []:
+        try:
+            columns[name] = np.array([_number(r[name]) for r in rows])
+        except ValueError:
+            continue
+    return columns
+
+
+def _number(text: str) -> float:
+    if text in ("True", "False"):
+        return float(text == "True")
+    return float(text) if text else float("nan")
+
+
+def read_table(path: Path) -> dict[str, np.ndarray]:
+    """A record's table, gzipped (as records keep the large ones) or not; empty when it has none."""
+    if path.with_suffix(path.suffix + ".gz").exists():
+        return read_csv_text(gzip.open(path.with_suffix(path.suffix + ".gz"), "rt").read())
+    return read_csv_text(path.read_text()) if path.exists() else {}
+
+
+@dataclass
+class Run:
+    """One run's record (cpdrl/records.py writes it): its config and its tables, column by column."""
+
+    run_id: str
+    method: str
+    seed: int
+    config: dict
+    record: dict
+    evaluations: dict[str, np.ndarray]
+    metrics: dict[str, np.ndarray]
+    trace: dict[str, np.ndarray]
+    particles: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def returns_at(self, epochs: np.ndarray) -> np.ndarray:
+        lookup = dict(zip(self.evaluations["epoch"].astype(int), self.evaluations["return"]))
+        return np.array([lookup.get(int(e), np.nan) for e in epochs])
+
+    def first_epoch_reaching(self, value: float) -> float:
+        hit = np.flatnonzero(self.evaluations["return"] >= value)
+        return float(self.evaluations["epoch"][hit[0]]) if hit.size else float("nan")
+
+
+def load_runs(results: Path) -> list[Run]:
+    runs = []
+    for record_file in sorted(results.glob("*/record.json")):
+        d = record_file.parent
+        config = json.loads((d / "config.json").read_text())["config"]
+        runs.append(Run(
+            d.name, config["method"], int(config["seed"]), config, json.loads(record_file.read_text()),
+            read_table(d / "evaluations.csv"), read_table(d / "metrics.csv"), read_table(d / "trace.csv"),
+            read_table(d / "particles.csv"),
+        ))
+    return runs
+
+
+def by_method(runs: list[Run]) -> dict[str, list[Run]]:
+    """The runs per method, methods in METHOD_ORDER and each method's runs by seed."""
+    groups: dict[str, list[Run]] = {}
+    for run in runs:
+        groups.setdefault(run.method, []).append(run)
+    return {m: sorted(groups[m], key=lambda r: r.seed) for m in METHOD_ORDER if m in groups}
+
+
+def t_interval(values: np.ndarray) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % t-interval over seeds (nan half-width with one seed)."""
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return float("nan"), float("nan")
+    if values.size == 1:
+        return float(values[0]), float("nan")
+    half = stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / np.sqrt(values.size)
+    return float(values.mean()), float(half)
+
+
+def fmt(mean: float, half: float, digits: int = 2) -> str:
+    if not np.isfinite(mean):
+        return "–"
+    return f"{mean:.{digits}f}" + (f" ± {half:.{digits}f}" if np.isfinite(half) else "")
+
+
+def welch_test(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float, int, int] | None:
+    """Mean difference, Welch t, p and seed counts of two per-seed samples, non-finite values left out;
+    None when either side has fewer than 2 seeds."""
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if a.size < 2 or b.size < 2:
+        return None
+    t, p = stats.ttest_ind(a, b, equal_var=False)
+    return a.mean() - b.mean(), t, p, a.size, b.size
