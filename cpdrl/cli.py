@@ -5,10 +5,14 @@ import argparse
 import json
 import logging
 import sys
+from dataclasses import replace
 from pathlib import Path
 
-from cpdrl.config import PAPER_EPOCHS, JobConfig, load_job
+# Only what `--help` needs (no torch, POT or SB3: they take seconds to load); the commands import the rest.
+from cpdrl.config import JobConfig, load_job
 from protocol.keys import DEFAULT_NAMESPACE
+from protocol.messages import Limits, Status, from_bytes, limits_for
+from protocol.presets import PRESETS, get_preset
 from protocol.zenoh_config import DEFAULT_ENDPOINT
 
 
@@ -30,18 +34,19 @@ def _connect(args: argparse.Namespace) -> list[str]:
     return args.connect or ([] if args.zenoh_config else [DEFAULT_ENDPOINT])
 
 
-def _job_overrides(args: argparse.Namespace) -> dict:
-    return {
-        "methods": args.methods, "seeds": args.seeds, "workers": args.workers, "out": args.out,
-        "epochs": PAPER_EPOCHS if args.full else args.epochs,
-    }
+def _job(args: argparse.Namespace) -> JobConfig:
+    """The job file with the command line on top; --full: the preset's own (the paper's) epochs."""
+    job = load_job(args.config, {
+        "methods": args.methods, "seeds": args.seeds, "workers": args.workers, "out": args.out, "epochs": args.epochs,
+    })
+    return replace(job, epochs=get_preset(job.preset).epochs) if args.full else job
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from cpdrl.launcher import Launcher
     from cpdrl.plots import plot_job
 
-    job = load_job(args.config, _job_overrides(args))
+    job = _job(args)
     code = Launcher(job, lease_ms=args.lease_ms, resume=args.resume).run()
     if code == 0:
         for figure in plot_job(Path(job.out)):
@@ -53,7 +58,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Like run, but each finished run's record goes to the results folder and recorded runs are skipped."""
     from cpdrl.launcher import Launcher
 
-    job = load_job(args.config, _job_overrides(args))
+    job = _job(args)
     results = Path(args.results or f"results/{job.preset}")
     return Launcher(job, lease_ms=args.lease_ms, results=results, resume=args.resume).run()
 
@@ -69,7 +74,7 @@ def cmd_teacher(args: argparse.Namespace) -> int:
     elif args.job_json:
         job = JobConfig.from_dict(json.loads(Path(args.job_json).read_text()))
     else:
-        job = load_job(args.config, _job_overrides(args))
+        job = _job(args)
     specs = [spec for spec in job.runs() if not args.only or spec.run_id in args.only]
     unknown = set(args.only or []) - {spec.run_id for spec in job.runs()}
     if unknown:
@@ -103,25 +108,32 @@ def cmd_worker(args: argparse.Namespace) -> int:
     return 0
 
 
+def read_status(payload: bytes, limits: list[Limits]) -> Status | None:
+    """A status read with the first preset's limits that admit it (it does not name its run's preset);
+    None if none does: another preset's run, or a bad message, is not this listener's business."""
+    for preset_limits in limits:
+        try:
+            return from_bytes(payload, "status", preset_limits)
+        except ValueError:
+            continue
+    return None
+
+
 def cmd_status(args: argparse.Namespace) -> int:
     """Listen to a namespace's status messages for a few seconds and print the latest of each run."""
     import time
 
     from protocol.keys import NamespaceKeys
-    from protocol.messages import from_bytes, limits_for
-    from protocol.presets import get_preset
     from protocol.zenoh_config import build_config, open_session
 
-    limits = limits_for(get_preset(args.preset))
+    limits = [limits_for(preset) for preset in ([get_preset(args.preset)] if args.preset else PRESETS.values())]
     latest: dict = {}
     session = open_session(build_config("worker", connect=_connect(args), config_file=args.zenoh_config))
     try:
         def keep(sample) -> None:
-            try:
-                status = from_bytes(sample.payload.to_bytes(), "status", limits)
+            status = read_status(sample.payload.to_bytes(), limits)
+            if status is not None:
                 latest[status.run_id] = status
-            except ValueError:
-                pass  # another preset's run, or a bad message: not this listener's business
 
         subscriber = session.declare_subscriber(NamespaceKeys(args.namespace).status, keep)
         time.sleep(args.seconds)
@@ -129,7 +141,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     finally:
         session.close()
     if not latest:
-        print(f"cpdrl status: no {args.preset} run reported in namespace {args.namespace!r} within {args.seconds:.0f} s")
+        print(f"cpdrl status: no {args.preset + ' ' if args.preset else ''}run reported in namespace {args.namespace!r} within {args.seconds:.0f} s")
         return 1
     for run_id, st in sorted(latest.items()):
         print(f"{run_id:36s} epoch {st.epoch:4d}  episodes {st.episodes_applied:6d}  updates {st.updates:4d}  "
@@ -167,8 +179,10 @@ def parser() -> argparse.ArgumentParser:
         p.add_argument("--methods", type=_names, help="e.g. cp_drl,currot,random,default")
         p.add_argument("--seeds", type=_ints, help="e.g. 1,2,3 or 1-10")
         p.add_argument("--workers", type=int, help="runs trained side by side")
-        p.add_argument("--epochs", type=int, help="PPO iterations of 4096 steps per run")
-        p.add_argument("--full", action="store_true", help=f"the paper's budget: {PAPER_EPOCHS} epochs")
+        budget = p.add_mutually_exclusive_group()
+        budget.add_argument("--epochs", type=int, help="epochs per run (Point Mass: PPO iterations of 4096 steps)")
+        paper = ", ".join(f"{name} {preset.epochs}" for name, preset in PRESETS.items())
+        budget.add_argument("--full", action="store_true", help=f"the paper's budget, the preset's own epochs: {paper}")
         p.add_argument("--out", help="directory of the run directories")
         p.add_argument("--lease-ms", type=int, help="Zenoh link lease (how fast a frozen peer is declared gone)")
 
@@ -205,14 +219,14 @@ def parser() -> argparse.ArgumentParser:
     worker.add_argument("--connect", action="append", help=f"teacher or router endpoint (default {DEFAULT_ENDPOINT})")
     worker.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/); multicast stays off")
     worker.add_argument("--out", default="runs/worker", help="where student checkpoints go")
-    worker.add_argument("--worker-id", help="default: <host>-<pid>")
+    worker.add_argument("--worker-id", help="default: <host>-<run id>, stable across restarts (a restarted worker finds its spool)")
     worker.add_argument("--lease-ms", type=int)
     worker.set_defaults(func=cmd_worker)
 
     status = sub.add_parser("status", help="the runs a teacher is serving, from its status messages")
     status.add_argument("--connect", action="append", help=f"teacher or router endpoint (default {DEFAULT_ENDPOINT})")
     status.add_argument("--namespace", default=DEFAULT_NAMESPACE)
-    status.add_argument("--preset", default="point_mass")
+    status.add_argument("--preset", choices=sorted(PRESETS), help="read statuses as this preset's only (default: as any preset's)")
     status.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/zenoh/)")
     status.add_argument("--seconds", type=float, default=3.0, help="how long to listen")
     status.set_defaults(func=cmd_status)
@@ -238,4 +252,8 @@ def main(argv: list[str] | None = None) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:  # Ctrl-C before the command's own signal handling (or without one: a worker)
+        print(f"cpdrl {args.command}: interrupted, stopped", file=sys.stderr)
+        return 130

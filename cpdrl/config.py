@@ -12,9 +12,7 @@ from typing import Any
 
 from protocol.presets import get_preset
 from protocol.runspec import RunSpec
-from teacher_service.curricula import CURRICULA
-
-PAPER_EPOCHS = 200
+from teacher_service.curricula import registered, resolve_switches
 
 
 @dataclass(frozen=True)
@@ -35,7 +33,8 @@ class JobConfig:
     seeds: list[int] = field(default_factory=lambda: [1])
     """One run per (method, seed); all of a run's randomness derives from its seed."""
     epochs: int = 40
-    """PPO iterations of 4096 env steps; the paper trains 200 (`--full`)."""
+    """Epochs per run (Point Mass: PPO iterations of 4096 env steps); the paper's budget is the preset's
+    own `epochs` (`--full`: 200 on Point Mass, 40 on Stump Tracks)."""
     window: int = 2
     """Credit window W: context j is drawn right after episode j - W is applied."""
     workers: int = 2
@@ -45,7 +44,8 @@ class JobConfig:
     out: str = "runs/point_mass"
     """Directory of the run directories."""
     curriculum: dict[str, dict[str, Any]] = field(default_factory=dict)
-    """Named switches per method, e.g. [curriculum.cp_drl] alignment = "reference"."""
+    """Named switches per method, e.g. [curriculum.cp_drl] alignment = "reference"; each method's are
+    checked here (teacher_service.curricula.switches), and its runs carry them as given."""
     ppo: dict[str, Any] = field(default_factory=dict)
     """PPO overrides (protocol.presets.PPOSettings fields), e.g. shared_trunk = false."""
     sac: dict[str, Any] = field(default_factory=dict)
@@ -55,13 +55,18 @@ class JobConfig:
     network: NetworkConfig = field(default_factory=NetworkConfig)
 
     def __post_init__(self) -> None:
-        get_preset(self.preset)
-        for method in self.methods:
-            if method not in CURRICULA:
-                raise ValueError(f"methods: unknown curriculum {method!r}; known: {sorted(CURRICULA)}")
+        try:
+            preset = get_preset(self.preset)
+        except KeyError as error:
+            raise ValueError(f"preset: {error.args[0]}") from None
+        check_methods(self.methods)
         unknown = set(self.curriculum) - set(self.methods)
         if unknown:
             raise ValueError(f"curriculum: switches given for methods not in this job: {sorted(unknown)}")
+        for method, switches in self.curriculum.items():
+            if not isinstance(switches, dict):
+                raise ValueError(f"curriculum.{method}: need a table of switches, not {switches!r}")
+            resolve_switches(method, preset, switches)
         if not self.seeds or any(type(s) is not int or s < 0 for s in self.seeds):
             raise ValueError(f"seeds: need non-negative ints, got {self.seeds!r}")
         if type(self.workers) is not int or self.workers < 1:
@@ -89,6 +94,8 @@ class JobConfig:
             raise ValueError(f"unknown job setting(s) {sorted(unknown)}; known: {sorted(known)}")
         data = dict(data)
         if "curriculum" in data:  # an empty [curriculum.<method>] table sets nothing
+            if not isinstance(data["curriculum"], dict):
+                raise ValueError(f"curriculum: need [curriculum.<method>] tables, not {data['curriculum']!r}")
             data["curriculum"] = {method: switches for method, switches in data["curriculum"].items() if switches}
         if "network" in data:
             net_known = {f.name for f in fields(NetworkConfig)}
@@ -99,14 +106,30 @@ class JobConfig:
         return cls(**data)
 
 
+def check_methods(methods: list[str], offered_only: bool = False) -> None:
+    """Every method a registered curriculum; with `offered_only`, none of the test-only ones."""
+    for method in methods:
+        try:
+            registered(method, offered_only)
+        except ValueError as error:
+            raise ValueError(f"methods: {error}") from None
+
+
 def load_job(path: str | Path | None, overrides: dict[str, Any] | None = None) -> JobConfig:
-    """The embedded default job, or a TOML file, with command-line overrides on top."""
-    data: dict[str, Any] = {}
-    if path is not None:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    data.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    """The embedded default job, or a TOML file, with command-line overrides on top: a user's job, so
+    no test-only curriculum. Anything wrong exits with one line naming the file and the setting."""
     try:
-        return JobConfig.from_dict(data)
+        data: dict[str, Any] = {}
+        if path is not None:
+            with open(path, "rb") as f:
+                data = tomllib.load(f)
+        data.update({k: v for k, v in (overrides or {}).items() if v is not None})
+        job = JobConfig.from_dict(data)
+        check_methods(job.methods, offered_only=True)
+        return job
+    except OSError as error:
+        raise SystemExit(f"{path}: {error.strerror}") from None
+    except tomllib.TOMLDecodeError as error:
+        raise SystemExit(f"{path}: not valid TOML: {error}") from None
     except (TypeError, ValueError) as error:
         raise SystemExit(f"{path or 'default job'}: {error}") from None

@@ -1,5 +1,17 @@
-"""Curricula by name: importing this package registers every built-in one."""
-from teacher_service.curricula import baselines, cp_drl, currot  # noqa: F401  (registration)
-from teacher_service.curricula.base import CURRICULA, Curriculum, make_curriculum
+"""Curricula by name: every built-in one, its named switches, and where its factory lives.
 
-__all__ = ["CURRICULA", "Curriculum", "make_curriculum"]
+Light on purpose: a job's methods and switches are checked without loading torch (or POT, which
+loads it); a curriculum's module is imported when one is built.
+"""
+from teacher_service.curricula.base import (
+    CURRICULA, Curriculum, make_curriculum, offered_curricula, register, registered, resolve_switches,
+)
+from teacher_service.curricula.switches import CPDRLSwitches, CurrotSwitches, Switches
+
+register("cp_drl", CPDRLSwitches, "teacher_service.curricula.cp_drl:make_cp_drl")
+register("currot", CurrotSwitches, "teacher_service.curricula.currot:make_currot")
+register("random", Switches, "teacher_service.curricula.baselines:make_random")
+register("default", Switches, "teacher_service.curricula.baselines:make_default")
+register("sequence", Switches, "teacher_service.curricula.baselines:make_sequence", offered=False)  # delivery tests
+
+__all__ = ["CURRICULA", "Curriculum", "make_curriculum", "offered_curricula", "registered", "resolve_switches"]

@@ -1,13 +1,16 @@
-"""The one interface every curriculum implements, and the registry that names them."""
+"""The one interface every curriculum implements, and the registry that names them (DESIGN.md rule 2)."""
 from __future__ import annotations
 
+import importlib
 from abc import ABC, abstractmethod
-from typing import Any, Callable
+from dataclasses import dataclass
+from typing import Any, Mapping
 
 import numpy as np
 
 from protocol.episode import Episode
 from protocol.presets import Preset
+from teacher_service.curricula.switches import Switches
 
 
 class Curriculum(ABC):
@@ -18,6 +21,8 @@ class Curriculum(ABC):
     """
 
     version: int = 0
+    signals: tuple[str, ...] = ()
+    """Learner signals it needs with every episode (e.g. PLR's value estimates); the built-in ones none."""
 
     @property
     def reports(self) -> int:
@@ -48,27 +53,50 @@ class Curriculum(ABC):
         raise NotImplementedError
 
 
-CurriculumFactory = Callable[..., Curriculum]
-CURRICULA: dict[str, CurriculumFactory] = {}
+@dataclass(frozen=True)
+class Registered:
+    """A curriculum's entry: its switches, and its factory `module:function`, called as
+    factory(preset, seed, switches) and imported only then (CP-DRL's module loads torch)."""
+
+    switches: type[Switches]
+    factory: str
+    offered: bool  # False: test-only (e.g. `sequence`), never listed to users nor accepted in their jobs
+
+    def build(self, preset: Preset, seed: int, switches: Switches) -> Curriculum:
+        module, _, function = self.factory.partition(":")
+        return getattr(importlib.import_module(module), function)(preset, seed, switches)
 
 
-def register(name: str) -> Callable[[CurriculumFactory], CurriculumFactory]:
-    def decorate(factory: CurriculumFactory) -> CurriculumFactory:
-        if name in CURRICULA:
-            raise ValueError(f"curriculum {name!r} registered twice")
-        CURRICULA[name] = factory
-        return factory
+CURRICULA: dict[str, Registered] = {}
 
-    return decorate
+
+def register(name: str, switches: type[Switches], factory: str, offered: bool = True) -> None:
+    if name in CURRICULA:
+        raise ValueError(f"curriculum {name!r} registered twice")
+    CURRICULA[name] = Registered(switches, factory, offered)
+
+
+def offered_curricula() -> list[str]:
+    """The curricula a user may name, sorted."""
+    return sorted(name for name, entry in CURRICULA.items() if entry.offered)
+
+
+def registered(name: str, offered_only: bool = False) -> Registered:
+    """The registry's entry of `name`; with `offered_only`, a test-only curriculum is unknown too."""
+    entry = CURRICULA.get(name)
+    if entry is None or (offered_only and not entry.offered):
+        raise ValueError(f"unknown curriculum {name!r}; known: {', '.join(offered_curricula())}")
+    return entry
+
+
+def resolve_switches(name: str, preset: Preset, options: Mapping[str, Any]) -> Switches:
+    """A curriculum's named switches on a preset, checked; a refusal names `curriculum.<name>.<key>`."""
+    return registered(name).switches.resolve(preset, options, f"curriculum.{name}")
 
 
 def make_curriculum(name: str, preset: Preset, seed: int, **options: Any) -> Curriculum:
     """Build a registered curriculum for a preset; `options` are its named switches."""
-    try:
-        factory = CURRICULA[name]
-    except KeyError:
-        raise KeyError(f"unknown curriculum {name!r}; known curricula: {sorted(CURRICULA)}") from None
-    return factory(preset, seed, **options)
+    return registered(name).build(preset, seed, resolve_switches(name, preset, options))
 
 
 def generators(seed: int) -> tuple[np.random.Generator, np.random.Generator, int]:

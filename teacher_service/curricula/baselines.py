@@ -7,7 +7,8 @@ import numpy as np
 
 from protocol.episode import Episode
 from protocol.presets import Preset
-from teacher_service.curricula.base import Curriculum, generators, register
+from teacher_service.curricula.base import Curriculum, generators
+from teacher_service.curricula.switches import Switches
 from teacher_service.wasserstein import w2_distance
 
 
@@ -76,13 +77,11 @@ class FixedDistribution(Curriculum):
         self._metrics = dict(state["metrics"])
 
 
-@register("random")
-def make_random(preset: Preset, seed: int) -> FixedDistribution:
+def make_random(preset: Preset, seed: int, switches: Switches) -> FixedDistribution:
     return FixedDistribution(preset, seed, preset.context_space.uniform)
 
 
-@register("default")
-def make_default(preset: Preset, seed: int) -> FixedDistribution:
+def make_default(preset: Preset, seed: int, switches: Switches) -> FixedDistribution:
     return FixedDistribution(preset, seed, preset.sample_target_in_bounds)
 
 
@@ -115,6 +114,5 @@ class Sequence(FixedDistribution):
         self.drawn = int(state["drawn"])
 
 
-@register("sequence")
-def make_sequence(preset: Preset, seed: int) -> Sequence:
+def make_sequence(preset: Preset, seed: int, switches: Switches) -> Sequence:
     return Sequence(preset, seed)

@@ -1,7 +1,6 @@
 """CP-DRL (Cho et al.): CURROT ranking contexts by R + CM, CM the weighted ensemble disagreement."""
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -9,12 +8,9 @@ import torch
 
 from protocol.episode import Episode
 from protocol.presets import CPDRLSettings, CurrotSettings, Preset
-from teacher_service.curricula.base import register
-from teacher_service.curricula.currot import Currot, currot_settings
+from teacher_service.curricula.currot import Currot
+from teacher_service.curricula.switches import COMPONENTS, CPDRLSwitches
 from teacher_service.ensembles import CausalEnsembles
-
-COMPONENTS = ("state", "action", "transition", "reward")
-BONUS_PAIRINGS = ("own", "shuffled", "batch_mean")
 
 
 def causal_misalignment(disagreements: dict[str, float], settings: CPDRLSettings) -> float:
@@ -31,11 +27,6 @@ class CPDRL(Currot):
 
     def __init__(self, preset: Preset, settings: CurrotSettings, cp_drl: CPDRLSettings, seed: int) -> None:
         super().__init__(preset, settings, seed)
-        unknown = set(cp_drl.weights) ^ set(COMPONENTS)
-        if unknown:
-            raise ValueError(f"cp_drl.weights must name exactly {COMPONENTS}, got {sorted(cp_drl.weights)}")
-        if cp_drl.bonus_pairing not in BONUS_PAIRINGS:
-            raise ValueError(f"cp_drl.bonus_pairing must be one of {BONUS_PAIRINGS}, not {cp_drl.bonus_pairing!r}")
         self.cp_drl = cp_drl
         generator = torch.Generator().manual_seed(self.torch_seed)
         self.ensembles = CausalEnsembles(preset.state_dim, preset.action_dim, cp_drl, generator)
@@ -88,21 +79,8 @@ class CPDRL(Currot):
         self.batch_disagreements = [dict(d) for d in state["batch_disagreements"]]
 
 
-CURROT_SWITCHES = set(CurrotSettings.__dataclass_fields__)
-
-
-@register("cp_drl")
-def make_cp_drl(preset: Preset, seed: int, **options: Any) -> CPDRL:
-    """Options naming CurrotSettings fields go to CURROT (e.g. n_update=20); `weight_<component>` set
-    one weight of CM; the rest go to CPDRLSettings (e.g. alignment="reference")."""
-    currot_options = {k: v for k, v in options.items() if k in CURROT_SWITCHES}
-    cp_options = {k: v for k, v in options.items() if k not in CURROT_SWITCHES and not k.startswith("weight_")}
-    weights = dict(preset.cp_drl.weights)
-    for key, value in options.items():
-        if key.startswith("weight_"):
-            component = key.removeprefix("weight_")
-            if component not in COMPONENTS:
-                raise ValueError(f"{key}: no component {component!r}; components are {COMPONENTS}")
-            weights[component] = float(value)
-    cp_options["weights"] = weights
-    return CPDRL(preset, currot_settings(preset, **currot_options), replace(preset.cp_drl, **cp_options), seed)
+def make_cp_drl(preset: Preset, seed: int, switches: CPDRLSwitches | None = None) -> CPDRL:
+    """`switches` come checked from the registry; None (a direct call, e.g. a benchmark): the preset's."""
+    if switches is None:
+        switches = CPDRLSwitches.resolve(preset, {}, "curriculum.cp_drl")
+    return CPDRL(preset, switches.currot_settings(), switches.cp_drl_settings(), seed)

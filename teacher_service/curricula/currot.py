@@ -1,17 +1,17 @@
 """Main-branch sampling CURROT (Klink et al. 2022; ALGORITHM.md section 1) as a Curriculum."""
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from protocol.episode import Episode
 from protocol.presets import CurrotSettings, Preset
-from teacher_service.curricula.base import Curriculum, generators, register
+from teacher_service.curricula.base import Curriculum, generators
 from teacher_service.curricula.interpolation import update_particles
 from teacher_service.curricula.nadaraya_watson import NadarayaWatson
 from teacher_service.curricula.success_buffer import SuccessBuffer
+from teacher_service.curricula.switches import CurrotSwitches
 from teacher_service.wasserstein import w2_distance
 
 SAMPLING_NOISE = 1e-3  # of the context range, uniform, per dim (CurrOT.sample)
@@ -22,10 +22,6 @@ class Currot(Curriculum):
     Nadaraya-Watson model predicts a return above delta."""
 
     def __init__(self, preset: Preset, settings: CurrotSettings, seed: int) -> None:
-        if settings.n_update >= settings.n_particles:
-            raise ValueError(
-                f"n_update ({settings.n_update}) must be below n_particles ({settings.n_particles})"
-            )
         self.preset = preset
         self.settings = settings
         self.space = preset.context_space
@@ -169,11 +165,8 @@ class Currot(Curriculum):
         self._metrics = dict(state["metrics"])
 
 
-def currot_settings(preset: Preset, **options: Any) -> CurrotSettings:
-    """The preset's CURROT settings with named switches applied (e.g. n_update=20, currot main's value)."""
-    return replace(preset.currot, **options)
-
-
-@register("currot")
-def make_currot(preset: Preset, seed: int, **options: Any) -> Currot:
-    return Currot(preset, currot_settings(preset, **options), seed)
+def make_currot(preset: Preset, seed: int, switches: CurrotSwitches | None = None) -> Currot:
+    """`switches` come checked from the registry; None (a direct call, e.g. a benchmark): the preset's."""
+    if switches is None:
+        switches = CurrotSwitches.resolve(preset, {}, "curriculum.currot")
+    return Currot(preset, switches.currot_settings(), seed)

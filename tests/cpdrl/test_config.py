@@ -1,4 +1,6 @@
 """Job configuration: the embedded default is the shipped file; bad settings are named."""
+import math
+import re
 from pathlib import Path
 
 import pytest
@@ -83,3 +85,125 @@ def test_every_shipped_config_loads_and_builds_its_curricula():
         assert job.runs(), path
         for spec in job.runs()[:2]:
             make_curriculum(spec.method, spec.resolved_preset(), spec.seed, **spec.curriculum)
+
+
+# -- named switches: typed, checked when the job is loaded ------------------------------------------
+
+
+def refusal(switches: dict, method: str = "cp_drl", preset: str = "point_mass") -> str:
+    with pytest.raises(ValueError) as error:
+        JobConfig.from_dict({"preset": preset, "methods": [method], "curriculum": {method: switches}})
+    return str(error.value)
+
+
+def test_an_unknown_switch_is_named_with_the_valid_ones():
+    message = refusal({"n_updat": 3})
+    assert "curriculum.cp_drl.n_updat is not a switch (did you mean n_update?)" in message
+    assert all(key in message for key in ("n_update", "alignment", "weight_transition", "bonus_pairing"))
+    message = refusal({"alignment": "reference"}, method="currot")
+    assert "curriculum.currot.alignment is not a switch" in message and "n_update" in message
+    assert "weight_state" not in message  # CP-DRL's, not CURROT's
+    assert "curriculum.random.n_update is not a switch; this curriculum has no switches" in refusal({"n_update": 3}, "random")
+
+
+@pytest.mark.parametrize(
+    "key, value, expected",
+    [
+        ("n_update", 3.0, "must be an int, not 3.0 (float)"),
+        ("n_update", True, "must be an int, not True (bool)"),  # a bool is no int
+        ("delta", "four", "must be a number, not 'four' (str)"),
+        ("wait_until_threshold", 1, "must be true or false, not 1 (int)"),
+        ("alignment", 1, "must be one of 'paper', 'reference', not 1"),
+    ],
+)
+def test_a_switch_of_the_wrong_type_is_named_with_the_type_it_needs(key, value, expected):
+    assert f"curriculum.cp_drl.{key} {expected}" in refusal({key: value})
+
+
+@pytest.mark.parametrize(
+    "key, value, expected",
+    [
+        ("n_update", 0, "must be at least 1 and below n_particles (100), not 0"),
+        ("n_update", 100, "must be at least 1 and below n_particles (100), not 100"),
+        ("delta", math.inf, "must be finite, not inf"),
+        ("epsilon", 0, "must be finite and above 0, not 0.0"),
+        ("epsilon", math.nan, "must be finite and above 0, not nan"),
+        ("ensemble_size", 0, "must be at least 1, not 0"),
+        ("weight_reward", -1, "must be finite and at least 0, not -1.0"),
+        ("alignment", "papr", "must be one of 'paper', 'reference', not 'papr'"),
+        ("combination", "additive", "must be one of 'multiplicative', 'divisive', not 'additive'"),
+        ("vae_loss", "mse", "must be one of 'paper', 'reference', not 'mse'"),
+        ("vae_prediction", "mode", "must be one of 'sample', 'mean', not 'mode'"),
+        ("bonus_pairing", "random", "must be one of 'own', 'shuffled', 'batch_mean', not 'random'"),
+    ],
+)
+def test_a_switch_out_of_range_is_named_with_its_range(key, value, expected):
+    assert f"curriculum.cp_drl.{key} {expected}" in refusal({key: value})
+
+
+def test_the_range_of_a_switch_is_the_presets():
+    """n_update must stay below n_particles: the preset's (Point Mass 100, Stump Tracks 500) or the job's."""
+    assert "below n_particles (100)" in refusal({"n_update": 150}, method="currot")
+    JobConfig.from_dict({"preset": "stump_tracks_trivial", "methods": ["currot"], "curriculum": {"currot": {"n_update": 150}}})
+    assert "below n_particles (30)" in refusal({"n_particles": 30}, method="currot")  # the preset's n_update is 40
+
+
+def test_switches_resolve_to_the_presets_settings_and_an_int_is_a_fine_float():
+    from protocol.presets import PRESETS
+    from teacher_service.curricula import resolve_switches
+
+    for preset in PRESETS.values():
+        switches = resolve_switches("cp_drl", preset, {})
+        assert switches.currot_settings() == preset.currot and switches.cp_drl_settings() == preset.cp_drl
+    switches = resolve_switches("cp_drl", PRESETS["point_mass"], {"delta": 4, "weight_state": 1, "alignment": "reference"})
+    assert switches.delta == 4.0 and type(switches.delta) is float
+    assert switches.cp_drl_settings().weights == {"state": 1.0, "action": 0.0, "transition": 10.0, "reward": 0.0}
+    job = JobConfig.from_dict({"curriculum": {"cp_drl": {"delta": 4}}})
+    assert job.runs()[0].curriculum == {"delta": 4}  # runs carry the switches as given: their config hash stays
+
+
+def test_the_switches_are_the_fields_of_the_presets_settings():
+    """A setting added to a preset's CURROT or CP-DRL settings is a switch, or this fails."""
+    from dataclasses import fields
+
+    from protocol.presets import CPDRLSettings, CurrotSettings
+    from teacher_service.curricula.switches import COMPONENTS, CPDRLSwitches, CurrotSwitches
+
+    currot = {f.name for f in fields(CurrotSettings)}
+    assert {f.name for f in fields(CurrotSwitches)} == currot
+    cp_drl = currot | {f.name for f in fields(CPDRLSettings)} - {"weights"} | {f"weight_{c}" for c in COMPONENTS}
+    assert {f.name for f in fields(CPDRLSwitches)} == cp_drl
+
+
+def test_the_test_only_curriculum_is_never_offered_nor_accepted_in_a_users_job():
+    from teacher_service.curricula import offered_curricula
+
+    assert offered_curricula() == ["cp_drl", "currot", "default", "random"]
+    assert JobConfig.from_dict({"methods": ["sequence"]}).methods == ["sequence"]  # tests build such jobs
+    with pytest.raises(SystemExit, match=r"methods: unknown curriculum 'sequence'; known: cp_drl, currot, default, random$"):
+        load_job(None, {"methods": ["sequence"]})
+    with pytest.raises(ValueError) as error:
+        JobConfig.from_dict({"methods": ["curriculum_of_doom"]})
+    assert "sequence" not in str(error.value)
+
+
+# -- what a user sees of a bad job file ------------------------------------------------------------
+
+
+def test_a_missing_job_file_is_one_line_naming_it(tmp_path):
+    with pytest.raises(SystemExit, match=rf"^{re.escape(str(tmp_path / 'nope.toml'))}: No such file or directory$"):
+        load_job(tmp_path / "nope.toml")
+
+
+def test_a_toml_syntax_error_is_one_line_naming_the_file_and_the_error(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text('preset = "point_mass"\nseeds = \n')
+    with pytest.raises(SystemExit, match=rf"^{re.escape(str(path))}: not valid TOML: .*line 2"):
+        load_job(path)
+
+
+def test_a_bad_switch_in_a_job_file_names_the_file_and_the_key(tmp_path):
+    path = tmp_path / "job.toml"
+    path.write_text("[curriculum.cp_drl]\nn_updat = 3\n")
+    with pytest.raises(SystemExit, match=rf"^{re.escape(str(path))}: curriculum.cp_drl.n_updat is not a switch"):
+        load_job(path)

@@ -352,7 +352,7 @@ def test_only_the_operator_certificate_reads_the_status_of_every_run(acl_teacher
 
     operator, stranger = status("operator"), status("intruder")
     assert operator.returncode == 0 and all(run_id in operator.stdout for run_id in t.runs), operator.stdout + operator.stderr
-    assert stranger.returncode == 1 and "no point_mass run reported" in stranger.stdout, stranger.stdout + stranger.stderr
+    assert stranger.returncode == 1 and "no run reported" in stranger.stdout, stranger.stdout + stranger.stderr
 
 
 @pytest.mark.slow

@@ -1,0 +1,166 @@
+"""Each curriculum's named switches (a job's `[curriculum.<method>]` table), typed and checked.
+
+Light on purpose (dataclasses and the presets, no torch): a job's switches are checked when it is
+loaded, before any process starts. A switch left out keeps the preset's value (the project-default
+table of ALGORITHM.md); a wrong one is refused with a message naming `curriculum.<method>.<key>`.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Iterator, Literal, Mapping, Self, get_args, get_origin, get_type_hints
+
+from protocol.presets import CPDRLSettings, CurrotSettings, Preset
+
+COMPONENTS = ("state", "action", "transition", "reward")  # of causal misalignment, one weight each
+TYPE_NAMES = {int: "an int", float: "a number", bool: "true or false"}
+
+
+@dataclass(frozen=True)
+class Switches:
+    """No switches: `random` and `default` (and the test-only `sequence`)."""
+
+    @classmethod
+    def defaults(cls, preset: Preset) -> dict[str, Any]:
+        """Every switch at the preset's value."""
+        return {}
+
+    @classmethod
+    def resolve(cls, preset: Preset, options: Mapping[str, Any], where: str) -> Self:
+        """The preset's values with `options` on top, each checked; `where` prefixes a refused key."""
+        kinds = get_type_hints(cls)
+        for key in options:
+            if key not in kinds:
+                raise ValueError(f"{where}.{key} is not a switch{_did_you_mean(key, kinds)}; {_listing(kinds)}")
+        switches = cls(**{**cls.defaults(preset), **{k: _checked(f"{where}.{k}", v, kinds[k]) for k, v in options.items()}})
+        refused = next(switches.out_of_range(), None)
+        if refused is not None:
+            raise ValueError(f"{where}.{refused[0]} {refused[1]}")
+        return switches
+
+    def out_of_range(self) -> Iterator[tuple[str, str]]:
+        """(switch, why) for each value its type admits but the method does not."""
+        return iter(())
+
+
+@dataclass(frozen=True)
+class CurrotSwitches(Switches):
+    """CURROT (ALGORITHM.md section 1): the fields of protocol.presets.CurrotSettings."""
+
+    n_particles: int
+    """Particles of the context distribution."""
+    n_update: int
+    """Episodes per teacher update (N_upd); below n_particles."""
+    delta: float
+    """Performance threshold on the return CURROT ranks by (R, or R + CM)."""
+    epsilon: float
+    """Squared per-particle displacement budget per update."""
+    wait_until_threshold: bool
+    """Keep the initial distribution until the particles' predicted performance reaches delta."""
+    return_kind: Literal["discounted", "undiscounted"]
+    """Which return of an episode CURROT ranks by."""
+
+    @classmethod
+    def defaults(cls, preset: Preset) -> dict[str, Any]:
+        return asdict(preset.currot)
+
+    def out_of_range(self) -> Iterator[tuple[str, str]]:
+        if self.n_particles < 2:
+            yield "n_particles", f"must be at least 2, not {self.n_particles}"
+        if not 1 <= self.n_update < self.n_particles:
+            yield "n_update", f"must be at least 1 and below n_particles ({self.n_particles}), not {self.n_update}"
+        if not math.isfinite(self.delta):
+            yield "delta", f"must be finite, not {self.delta}"
+        if not (math.isfinite(self.epsilon) and self.epsilon > 0):
+            yield "epsilon", f"must be finite and above 0, not {self.epsilon}"
+
+    def currot_settings(self) -> CurrotSettings:
+        return CurrotSettings(**{f.name: getattr(self, f.name) for f in fields(CurrotSettings)})
+
+
+@dataclass(frozen=True)
+class CPDRLSwitches(CurrotSwitches):
+    """CP-DRL (ALGORITHM.md section 2): CURROT's switches, the fields of protocol.presets.CPDRLSettings,
+    and one `weight_<component>` per component of CM in place of its weights table."""
+
+    weight_state: float
+    """w_state: weight of the state beta-VAEs' disagreement in CM."""
+    weight_action: float
+    """w_action: the action beta-VAEs'."""
+    weight_transition: float
+    """w_transition: the transition models'."""
+    weight_reward: float
+    """w_reward: the reward models'."""
+    combination: Literal["multiplicative", "divisive"]
+    """CM = sum w_i * D_i (the paper), or sum w_i / D_i (the BipedalWalker code)."""
+    ensemble_size: int
+    """Models per ensemble (K)."""
+    learning_rate: float
+    """Adam's step size, every ensemble."""
+    beta: float
+    """Weight of the beta-VAEs' KL term."""
+    vae_loss: Literal["paper", "reference"]
+    """Per-sample sums with beta (the paper), or the reference's MSE mean + KL summed over the batch."""
+    vae_prediction: Literal["sample", "mean"]
+    """What a beta-VAE predicts: decoder(mu + sigma * noise), or decoder(mu)."""
+    alignment: Literal["paper", "reference"]
+    """(s_t, a_t) -> s_{t+1}, r_t (the paper), or the reference code's off-by-one inputs."""
+    report_one_step_episodes: bool
+    """Rank one-step episodes too (the reference never reports them)."""
+    bonus_pairing: Literal["own", "shuffled", "batch_mean"]
+    """Which bonus a context is ranked with: its own (the paper), or the controls'."""
+    state_latent: int
+    """Latent size of the state beta-VAEs."""
+    action_latent: int
+    """Latent size of the action beta-VAEs."""
+    transition_hidden: int
+    """Hidden width of the transition models."""
+    reward_hidden: int
+    """Hidden width of the reward models."""
+
+    @classmethod
+    def defaults(cls, preset: Preset) -> dict[str, Any]:
+        cp_drl = asdict(preset.cp_drl)
+        weights = cp_drl.pop("weights")
+        return {**super().defaults(preset), **cp_drl, **{f"weight_{c}": weights[c] for c in COMPONENTS}}
+
+    def out_of_range(self) -> Iterator[tuple[str, str]]:
+        yield from super().out_of_range()
+        for c in COMPONENTS:
+            weight = getattr(self, f"weight_{c}")
+            if not (math.isfinite(weight) and weight >= 0):
+                yield f"weight_{c}", f"must be finite and at least 0, not {weight}"
+        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
+            yield "learning_rate", f"must be finite and above 0, not {self.learning_rate}"
+        if not (math.isfinite(self.beta) and self.beta >= 0):
+            yield "beta", f"must be finite and at least 0, not {self.beta}"
+        for key in ("ensemble_size", "state_latent", "action_latent", "transition_hidden", "reward_hidden"):
+            if getattr(self, key) < 1:
+                yield key, f"must be at least 1, not {getattr(self, key)}"
+
+    def cp_drl_settings(self) -> CPDRLSettings:
+        weights = {c: getattr(self, f"weight_{c}") for c in COMPONENTS}
+        return CPDRLSettings(weights, **{f.name: getattr(self, f.name) for f in fields(CPDRLSettings) if f.name != "weights"})
+
+
+def _checked(key: str, value: Any, kind: Any) -> Any:
+    """`value` as a switch of type `kind`: an int is a fine float, a bool is no int, a choice is named."""
+    if get_origin(kind) is Literal:
+        if value in get_args(kind):
+            return value
+        raise ValueError(f"{key} must be one of {', '.join(map(repr, get_args(kind)))}, not {value!r}")
+    if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, kind) and not (kind is int and isinstance(value, bool)):
+        return value
+    raise ValueError(f"{key} must be {TYPE_NAMES[kind]}, not {value!r} ({type(value).__name__})")
+
+
+def _did_you_mean(key: str, names: Mapping[str, Any]) -> str:
+    close = difflib.get_close_matches(key, names, n=1)
+    return f" (did you mean {close[0]}?)" if close else ""
+
+
+def _listing(names: Mapping[str, Any]) -> str:
+    return f"the switches are: {', '.join(sorted(names))}" if names else "this curriculum has no switches"
