@@ -233,13 +233,15 @@ def construction_command(job_file: str, result_file: str) -> None:
 
     import cpdrl.inprocess  # noqa: F401  (the modules the in-process run has loaded by then)
     from cpdrl.config import JobConfig
+    from student_worker.contextual import recording
     from student_worker.training import Student
 
     spec = JobConfig.from_dict(json.loads(Path(job_file).read_text())).runs()[0]
     preset = spec.resolved_preset()
     torch.set_num_threads(1)
     start = time.perf_counter()
-    Student(preset, spec.seed, lambda: np.zeros(preset.context_space.dim), lambda *_: None, total_epochs=spec.epochs)
+    Student(preset, spec.seed, recording(lambda: np.zeros(preset.context_space.dim), None, preset.gamma),
+            total_epochs=spec.epochs)
     Path(result_file).write_text(json.dumps({"construction_s": time.perf_counter() - start}))
 
 

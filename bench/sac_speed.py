@@ -37,6 +37,7 @@ def measure(steps: int, eval_rounds: int, seed: int) -> dict[str, Any]:
 
     import student_worker.envs  # noqa: F401  (registers the environments)
     from protocol.presets import STUMP_TRACKS_TRIVIAL, stump_tracks_test_set
+    from student_worker.contextual import recording
     from student_worker.training import Student
 
     torch.set_num_threads(1)
@@ -44,8 +45,9 @@ def measure(steps: int, eval_rounds: int, seed: int) -> dict[str, Any]:
     preset = replace(STUMP_TRACKS_TRIVIAL, epoch_steps=starts + steps)
     rng = np.random.default_rng(seed)
     lengths: list[int] = []
-    student = Student(preset, seed, lambda: preset.sample_initial(1, rng)[0],
-                      lambda context, episode: lengths.append(episode.length), total_epochs=1)
+    student = Student(preset, seed, recording(lambda: preset.sample_initial(1, rng)[0],
+                                              lambda context, episode: lengths.append(episode.length), preset.gamma),
+                      total_epochs=1)
     model = student.model
     began = time.perf_counter()
     model.learn(starts, reset_num_timesteps=False)

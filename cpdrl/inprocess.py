@@ -15,6 +15,7 @@ import torch
 import teacher_service.curricula  # noqa: F401  (registers the curricula)
 from protocol.episode import Episode
 from protocol.presets import Preset
+from student_worker.contextual import recording
 from student_worker.evaluation import EvaluationResult
 from student_worker.training import Student
 from teacher_service.curricula.base import Curriculum, make_curriculum
@@ -64,6 +65,6 @@ def run_in_process(
         returns = result.discounted_returns if preset.eval_return_kind == "discounted" else result.undiscounted_returns
         record.evaluations.append({"epoch": epoch, "env_steps": env_steps, "return": float(np.mean(returns))})
 
-    student = Student(preset, seed, queue.popleft, on_episode, on_evaluation, total_epochs=epochs)
+    student = Student(preset, seed, recording(queue.popleft, on_episode, preset.gamma), on_evaluation, total_epochs=epochs)
     student.train(epochs)
     return record, curriculum, student

@@ -1,7 +1,7 @@
 """One finished episode as the student reports it and the teacher consumes it."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -23,6 +23,8 @@ class Episode:
     discounted_return: float
     undiscounted_return: float
     success: bool
+    # Learner signals a curriculum asked for, one value per step (e.g. PLR's V(s_t)); most need none.
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def length(self) -> int:

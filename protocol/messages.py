@@ -21,12 +21,17 @@ from protocol.presets import PRESETS, Preset
 __all__ = [
     "PROTOCOL_VERSION", "ProtocolError", "Hello", "Welcome", "ContextBatch", "EpisodeMessage", "Ack",
     "EvaluationMessage", "Status", "Message", "KINDS", "Limits", "limits_for", "largest_limit",
-    "to_bytes", "from_bytes",
+    "to_bytes", "from_bytes", "REFUSALS", "RETRYABLE_REFUSALS", "MAX_SIGNALS",
 ]
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 SMALL_MESSAGE_BYTES = 64 * 1024
 MAX_TEXT_LEN = 256
+MAX_SIGNALS = 4  # learner signals per episode (e.g. PLR's value estimates), each one float per step
+# Why a teacher refuses a Hello. Only `busy` (the run's previous worker is still live) is worth asking
+# again; the others are final for this worker.
+REFUSALS = ("busy", "unknown_run", "run_failed", "protocol_version", "wrong_preset", "bad_hello")
+RETRYABLE_REFUSALS = ("busy",)
 INT64_MAX = 2**63 - 1
 F64 = (np.dtype("<f8"),)
 FLOAT = (np.dtype("<f8"), np.dtype("<f4"))  # trajectories keep the student's dtype (often float32)
@@ -113,6 +118,56 @@ class Text:
 
     def wire(self, value: Any) -> Any:
         return value
+
+
+@dataclass(frozen=True)
+class Choice:
+    """One of a fixed set of tokens (a typed code beside a free-text reason)."""
+
+    options: tuple[str, ...]
+
+    def check(self, value: Any, path: str, ctx: _Checker) -> str:
+        if not isinstance(value, str) or value not in self.options:
+            raise ProtocolError(path, f"{str(value)[:64]!r} is not one of {list(self.options)}")
+        return value
+
+    def wire(self, value: Any) -> Any:
+        return value
+
+
+@dataclass(frozen=True)
+class NameList:
+    """A short list of distinct names."""
+
+    max_len: int
+
+    def check(self, value: Any, path: str, ctx: _Checker) -> list[str]:
+        if not isinstance(value, list) or len(value) > self.max_len:
+            raise ProtocolError(path, f"expected a list of at most {self.max_len} names")
+        names = [check_name(item, f"{path}[{i}]") for i, item in enumerate(value)]
+        if len(set(names)) != len(names):
+            raise ProtocolError(path, "names repeat")
+        return names
+
+    def wire(self, value: Any) -> Any:
+        return list(value)
+
+
+class SignalMap:
+    """Learner signals of one episode: name -> one finite float per step ([T], T the episode's length)."""
+
+    def check(self, value: Any, path: str, ctx: _Checker) -> dict[str, np.ndarray]:
+        if not isinstance(value, dict) or len(value) > MAX_SIGNALS:
+            raise ProtocolError(path, f"expected a map of at most {MAX_SIGNALS} signals")
+        per_step = Array(FLOAT, ("T",), finite=True)
+        for name, array in value.items():
+            check_name(name, f"{path}[key]")
+            per_step.check(array, f"{path}[{name!r}]", ctx)
+        return value
+
+    def wire(self, value: Any) -> Any:
+        per_step = Array(FLOAT, ("T",))
+        return {name: per_step.wire(array) for name, array in value.items()}
 
 
 class ConfigMap:
@@ -212,15 +267,28 @@ class Hello:
 
 @dataclass(eq=False)
 class Welcome:
-    """Teacher -> worker (reply to Hello). last_acked_seq is -1 when nothing of this worker is acknowledged."""
+    """Teacher -> worker (reply to Hello): accepted when `refusal` is "", else one of REFUSALS, with
+    `reason` for people. last_acked_seq is -1 when nothing of this worker is acknowledged; `signals`
+    names the learner signals the run's curriculum needs with every episode."""
 
     kind: ClassVar[str] = "welcome"
     run_id: str = _f(Name())
-    accepted: bool = _f(Bool())
+    refusal: str = _f(Choice(("",) + REFUSALS))
     reason: str = _f(Text())
     config: dict[str, Any] = _f(ConfigMap())
     last_acked_seq: int = _f(Int(minimum=-1))
+    signals: list[str] = field(default_factory=list, metadata={"spec": NameList(MAX_SIGNALS)})
     version: int = _version()
+
+    @property
+    def accepted(self) -> bool:
+        return self.refusal == ""
+
+    @classmethod
+    def refused(cls, run_id: str, refusal: str, reason: str) -> Welcome:
+        if refusal not in REFUSALS:
+            raise ValueError(f"unknown refusal {refusal!r}; known: {REFUSALS}")
+        return cls(run_id, refusal, reason, {}, -1)
 
 
 @dataclass(eq=False)
@@ -254,6 +322,7 @@ class EpisodeMessage:
     discounted_return: float = _f(Float())
     undiscounted_return: float = _f(Float())
     success: bool = _f(Bool())
+    signals: dict[str, np.ndarray] = field(default_factory=dict, metadata={"spec": SignalMap()})
     version: int = _version()
 
     @classmethod
@@ -261,11 +330,11 @@ class EpisodeMessage:
                      distribution_version: int, episode: Episode) -> EpisodeMessage:
         return cls(run_id, worker_id, seq, context_id, distribution_version, episode.context, episode.states,
                    episode.actions, episode.rewards, episode.next_states, episode.dones,
-                   episode.discounted_return, episode.undiscounted_return, episode.success)
+                   episode.discounted_return, episode.undiscounted_return, episode.success, dict(episode.signals))
 
     def to_episode(self) -> Episode:
         return Episode(self.context, self.states, self.actions, self.rewards, self.next_states, self.dones,
-                       self.discounted_return, self.undiscounted_return, self.success)
+                       self.discounted_return, self.undiscounted_return, self.success, dict(self.signals))
 
 
 @dataclass(eq=False)
@@ -349,8 +418,10 @@ def limits_for(preset: Preset) -> Limits:
     """Limits of a preset: episodes sized from a maximum-length episode, status from its particle count."""
     name, big = "x" * MAX_NAME_LEN, INT64_MAX
     t, s, a = preset.max_episode_steps, preset.state_dim, preset.action_dim
+    signals = {f"{i}".rjust(MAX_NAME_LEN, "x"): np.zeros(t) for i in range(MAX_SIGNALS)}
     episode = EpisodeMessage(name, name, big, big, big, preset.context_space.lb, np.zeros((t, s)),
-                             np.zeros((t, a)), np.zeros(t), np.zeros((t, s)), np.zeros(t, bool), 0.0, 0.0, True)
+                             np.zeros((t, a)), np.zeros(t), np.zeros((t, s)), np.zeros(t, bool), 0.0, 0.0, True,
+                             signals)
     status = Status(name, big, big, big, big, 0.0, True,
                     np.tile(preset.context_space.lb, (preset.currot.n_particles, 1)), 0.0)
     max_bytes = dict.fromkeys(KINDS, SMALL_MESSAGE_BYTES)

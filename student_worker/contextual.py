@@ -15,6 +15,7 @@ from protocol.episode import Episode, discounted_sum
 
 ContextSource = Callable[[], np.ndarray]
 EpisodeSink = Callable[[np.ndarray, Episode], None]
+EnvWrapper = Callable[[gym.Env], gym.Env]  # wraps a preset's raw env into one whose resets take dealt contexts
 
 
 class ContextualRecorder(gym.Wrapper):
@@ -37,6 +38,12 @@ class ContextualRecorder(gym.Wrapper):
         self._actions: list[np.ndarray] = []
         self._rewards: list[float] = []
         self._next_states: list[np.ndarray] = []
+        self._observations: list[Any] = []
+
+    @property
+    def observations(self) -> np.ndarray:
+        """What the learner saw in this episode so far, o_0 .. o_t (for learner signals such as V(o_t))."""
+        return np.asarray(self._observations)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -46,6 +53,7 @@ class ContextualRecorder(gym.Wrapper):
         obs, info = self.env.reset(seed=seed, options={**(options or {}), "context": self._context})
         self._state = info["state"]
         self._states, self._actions, self._rewards, self._next_states = [], [], [], []
+        self._observations = [obs]
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -55,6 +63,7 @@ class ContextualRecorder(gym.Wrapper):
         self._actions.append(np.clip(np.asarray(action, dtype=np.float64), space.low, space.high))
         self._rewards.append(float(reward))
         self._next_states.append(info["state"])
+        self._observations.append(obs)
         self._state = info["state"]
         if (terminated or truncated) and self._on_episode is not None:
             self._on_episode(self._context, self._episode(bool(terminated), bool(info["success"])))
@@ -75,6 +84,11 @@ class ContextualRecorder(gym.Wrapper):
             undiscounted_return=float(rewards.sum()),
             success=success,
         )
+
+
+def recording(next_context: ContextSource, on_episode: EpisodeSink | None, gamma: float) -> EnvWrapper:
+    """The EnvWrapper of a learner fed by a context source and reporting to an episode sink."""
+    return lambda env: ContextualRecorder(env, next_context, on_episode, gamma)
 
 
 class TruncationAsTermination(gym.Wrapper):

@@ -15,6 +15,10 @@ import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from protocol.episode import discounted_sum
+from protocol.presets import Preset
+from student_worker.seeds import StudentSeeds
+
+Actor = Callable[[np.ndarray], np.ndarray]  # a batch of observations -> a batch of actions
 
 
 @dataclass(frozen=True)
@@ -37,6 +41,26 @@ def evaluate_policy_on_contexts(
     deterministic: bool,
     seed: int,
 ) -> EvaluationResult:
+    """An SB3 model's policy on the contexts (see evaluate_actor_on_contexts)."""
+    return evaluate_actor_on_contexts(
+        lambda obs: model.predict(obs, deterministic=deterministic)[0], make_env, contexts, gamma, seed
+    )
+
+
+def evaluate_protocol(act: Actor, preset: Preset, run_seed: int, epoch: int) -> EvaluationResult:
+    """The preset's evaluation of one epoch: fresh evaluation contexts and episode seeds from the run's
+    seed and the epoch, so every learner of a run (SB3 or a client's own) is scored alike. `act` is
+    deterministic or samples, as preset.eval_deterministic says."""
+    rng = np.random.default_rng([StudentSeeds.from_run_seed(run_seed).evaluation, epoch])
+    contexts = preset.sample_evaluation(preset.eval_episodes, rng)
+    return evaluate_actor_on_contexts(
+        act, lambda: gym.make(preset.env_id), contexts, preset.gamma, seed=int(rng.integers(2**31))
+    )
+
+
+def evaluate_actor_on_contexts(
+    act: Actor, make_env: Callable[[], gym.Env], contexts: np.ndarray, gamma: float, seed: int
+) -> EvaluationResult:
     """One episode per context (rows of `contexts`); env i is reset with the i-th seed derived from `seed`."""
     contexts = np.atleast_2d(np.asarray(contexts, dtype=np.float64))
     n = contexts.shape[0]
@@ -52,7 +76,7 @@ def evaluate_policy_on_contexts(
             )
             running = np.arange(n)
             while running.size:
-                actions, _ = model.predict(obs[running], deterministic=deterministic)
+                actions = act(obs[running])
                 still_running = []
                 for i, action in zip(running, actions):
                     next_obs, reward, terminated, truncated, info = envs[i].step(action)

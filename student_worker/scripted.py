@@ -7,15 +7,17 @@ from __future__ import annotations
 
 import queue
 import time
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import zenoh
 
+from protocol.codec import ProtocolError
 from protocol.episode import Episode
 from protocol.keys import RunKeys
-from protocol.messages import Ack, EpisodeMessage, Hello, from_bytes, limits_for, to_bytes
+from protocol.messages import from_bytes, limits_for, to_bytes
 from protocol.presets import get_preset
+from student_worker.session import StudentSession
 
 BLOCK, RELIABLE = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
 
@@ -43,6 +45,8 @@ def synthetic_episode(
 
 
 class ScriptedStudent:
+    """A StudentSession per run behind one Zenoh session; it answers each context at once."""
+
     def __init__(
         self, session: zenoh.Session, namespace: str, run_ids: list[str], preset: str, worker_id: str,
         episode_length: int = 1, seed: int | None = None,
@@ -50,17 +54,18 @@ class ScriptedStudent:
         """Episodes of `episode_length` steps, random when `seed` is given (zeros otherwise)."""
         self.episode_length = episode_length
         self.rng = None if seed is None else np.random.default_rng(seed)
-        self.sent: dict[str, list[bytes]] = {run_id: [] for run_id in run_ids}
         self.zenoh = session
         self.preset = get_preset(preset)
         self.limits = limits_for(self.preset)
         self.worker_id = worker_id
         self.keys = {run_id: RunKeys(namespace, run_id) for run_id in run_ids}
-        self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+        self.sessions = {run_id: StudentSession(run_id, worker_id, preset) for run_id in run_ids}
+        self.sent: dict[str, list[bytes]] = {run_id: [] for run_id in run_ids}
         self.received: dict[str, list[tuple[int, np.ndarray]]] = {run_id: [] for run_id in run_ids}
         self.foreign: list[str] = []
         self.acked: dict[str, set[int]] = {run_id: set() for run_id in run_ids}
-        self.seq = dict.fromkeys(run_ids, 0)
+        self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
+        self.handlers: dict[str, Callable[[str, bytes], None]] = {"ack": self._on_ack, "contexts": self._on_contexts}
         self._handles: list[Any] = []
         self.publishers = {}
         for run_id, keys in self.keys.items():
@@ -70,23 +75,25 @@ class ScriptedStudent:
                 ))
             self._handles.append(session.liveliness().declare_token(keys.alive_worker(worker_id)))
             self.publishers[run_id] = session.declare_publisher(keys.episodes, congestion_control=BLOCK, reliability=RELIABLE)
+        self.limit = 0  # episodes per run that serve() answers
 
     def join(self, timeout_s: float = 30.0) -> None:
         for run_id, keys in self.keys.items():
+            session = self.sessions[run_id]
             deadline = time.monotonic() + timeout_s
             while True:
-                replies = list(self.zenoh.get(keys.hello, payload=to_bytes(Hello(self.worker_id, run_id, self.preset.name)), timeout=2.0))
+                replies = list(self.zenoh.get(keys.hello, payload=to_bytes(session.hello()), timeout=2.0))
                 if replies and replies[0].ok is not None:
                     welcome = from_bytes(replies[0].ok.payload.to_bytes(), "welcome", self.limits)
-                    if not welcome.accepted:
-                        raise RuntimeError(f"{run_id}: {welcome.reason}")
-                    break
+                    if session.welcome(welcome, time.monotonic()) is not None:
+                        break
                 if time.monotonic() > deadline:
                     raise TimeoutError(f"{run_id}: no welcome")
                 time.sleep(0.2)
 
     def serve(self, episodes_per_run: int, timeout_s: float = 60.0) -> None:
         """Answer contexts until each run has had `episodes_per_run` episodes acknowledged."""
+        self.limit = episodes_per_run
         deadline = time.monotonic() + timeout_s
         while any(len(a) < episodes_per_run for a in self.acked.values()):
             if time.monotonic() > deadline:
@@ -95,26 +102,30 @@ class ScriptedStudent:
                 run_id, channel, payload = self.inbox.get(timeout=0.2)
             except queue.Empty:
                 continue
-            if channel == "ack":
-                ack: Ack = from_bytes(payload, "ack", self.limits)
-                self.acked[run_id].update(ack.seqs.tolist())
-                continue
-            batch = from_bytes(payload, "contexts", self.limits)
-            if batch.run_id != run_id:
-                self.foreign.append(batch.run_id)
-                continue
-            for context, context_id, version in zip(batch.contexts, batch.context_ids, batch.distribution_versions):
-                if self.seq[run_id] >= episodes_per_run:
-                    break
-                self.received[run_id].append((int(context_id), context.copy()))
-                episode = synthetic_episode(
-                    context, self.preset.state_dim, self.preset.action_dim, self.episode_length, self.rng
-                )
-                message = EpisodeMessage.from_episode(run_id, self.worker_id, self.seq[run_id], int(context_id), int(version), episode)
-                payload = to_bytes(message)
+            try:
+                self.handlers[channel](run_id, payload)
+            except ProtocolError:
+                continue  # counted by the session (foreign contexts) or not ours to answer
+
+    def _on_ack(self, run_id: str, payload: bytes) -> None:
+        ack = from_bytes(payload, "ack", self.limits)
+        self.sessions[run_id].receive_ack(ack)
+        self.acked[run_id].update(ack.seqs.tolist())
+
+    def _on_contexts(self, run_id: str, payload: bytes) -> None:
+        batch = from_bytes(payload, "contexts", self.limits)
+        session = self.sessions[run_id]
+        if batch.run_id != run_id:
+            self.foreign.append(batch.run_id)
+        session.receive_contexts(batch)
+        while session.seq < self.limit and (context := session.next_context()) is not None:
+            self.received[run_id].append((session.current.context_id, context.copy()))
+            episode = synthetic_episode(
+                context, self.preset.state_dim, self.preset.action_dim, self.episode_length, self.rng
+            )
+            for payload in session.episode(episode, time.monotonic()).episodes:
                 self.sent[run_id].append(payload)
                 self.publishers[run_id].put(payload)
-                self.seq[run_id] += 1
 
     def close(self) -> None:
         for handle in self._handles:

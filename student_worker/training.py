@@ -5,21 +5,20 @@ to Zenoh): the learner cannot tell, which is what lets the two be compared bit f
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import gymnasium as gym
-import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 import student_worker.envs  # noqa: F401  (registers the environments)
 from protocol.presets import Preset
-from student_worker.contextual import ContextSource, ContextualRecorder, EpisodeSink, TruncationAsTermination
-from student_worker.evaluation import EvaluationResult, evaluate_policy_on_contexts
+from student_worker.contextual import EnvWrapper, TruncationAsTermination
+from student_worker.evaluation import EvaluationResult, evaluate_protocol
 from student_worker.learners import make_ppo, make_sac
+from student_worker.seeds import StudentSeeds
 
 EvaluationSink = Callable[[int, int, EvaluationResult], None]  # (epoch, env_steps, result)
 LearnerFactory = Callable[[VecEnv, Preset, int, int], BaseAlgorithm]  # (env, preset, seed, total_steps)
@@ -48,21 +47,6 @@ def silenced(model: BaseAlgorithm) -> BaseAlgorithm:
     return model
 
 
-@dataclass(frozen=True)
-class StudentSeeds:
-    """All of a student's seeds, derived from the run's one seed."""
-
-    learner: int  # SB3's seed: policy init, action noise, and the env's reset seed
-    evaluation: int
-
-    @classmethod
-    def from_run_seed(cls, seed: int) -> "StudentSeeds":
-        learner, evaluation = (
-            int(s.generate_state(1)[0]) for s in np.random.SeedSequence([seed, 0x57D]).spawn(2)
-        )
-        return cls(learner, evaluation)
-
-
 class Student:
     """Trains one learner for a number of epochs, evaluating every `eval_every` epochs from epoch 0.
 
@@ -73,18 +57,20 @@ class Student:
         self,
         preset: Preset,
         seed: int,
-        next_context: ContextSource,
-        on_episode: EpisodeSink,
+        wrap_env: EnvWrapper,
         on_evaluation: EvaluationSink | None = None,
         *,
         total_epochs: int,
     ) -> None:
+        """`wrap_env` turns the preset's env into one whose resets take dealt contexts and which reports
+        every episode: contextual.recording(source, sink) in-process, a client.TeacherContexts in a worker."""
         if preset.learner not in LEARNERS:
             raise ValueError(f"preset {preset.name!r} asks for learner {preset.learner!r}; known: {sorted(LEARNERS)}")
         self.preset = preset
+        self.run_seed = seed
         self.seeds = StudentSeeds.from_run_seed(seed)
         self.on_evaluation = on_evaluation
-        env: gym.Env = ContextualRecorder(gym.make(preset.env_id), next_context, on_episode, preset.gamma)
+        env: gym.Env = wrap_env(gym.make(preset.env_id))
         if preset.learner == "ppo" and not preset.ppo.bootstrap_timeouts:
             env = TruncationAsTermination(env)
         self.vec_env = DummyVecEnv([lambda: env])
@@ -99,15 +85,9 @@ class Student:
 
     def evaluate(self, epoch: int) -> EvaluationResult:
         """The preset's protocol on fresh evaluation contexts, with RNGs of its own (never the run's)."""
-        rng = np.random.default_rng([self.seeds.evaluation, epoch])
-        contexts = self.preset.sample_evaluation(self.preset.eval_episodes, rng)
-        return evaluate_policy_on_contexts(
-            self.model,
-            lambda: gym.make(self.preset.env_id),
-            contexts,
-            self.preset.gamma,
-            self.preset.eval_deterministic,
-            seed=int(rng.integers(2**31)),
+        deterministic = self.preset.eval_deterministic
+        return evaluate_protocol(
+            lambda obs: self.model.predict(obs, deterministic=deterministic)[0], self.preset, self.run_seed, epoch
         )
 
     def train(self, until_epoch: int) -> None:

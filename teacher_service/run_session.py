@@ -25,24 +25,33 @@ PARTICLE_SNAPSHOT_EVERY = 10  # updates; about every 5 epochs in Point Mass, kil
 
 @dataclass
 class Outcome:
-    """What handling one message asks the service to do: durable records first, then acks and sends."""
+    """Everything handling one message asks of the service, in the order it must happen: durable
+    records first (log, rows, checkpoint), then acks and sends. RunSession has no other way out."""
 
     log_records: list[bytes] = field(default_factory=list)
-    acks: dict[str, list[int]] = field(default_factory=dict)  # worker -> seqs, sent after the log is synced
-    eval_acks: dict[str, list[int]] = field(default_factory=dict)  # worker -> evaluated epochs, likewise
+    trace: list[dict[str, Any]] = field(default_factory=list)  # one row per applied episode
+    updates: list[dict[str, Any]] = field(default_factory=list)  # one metrics row per distribution update
+    particles: list[dict[str, Any]] = field(default_factory=list)  # contexts in use, every PARTICLE_SNAPSHOT_EVERY updates
     evaluations: list[dict[str, Any]] = field(default_factory=list)  # rows for evaluations.csv
+    updated: bool = False  # the distribution changed (checkpoint)
+    acks: dict[str, list[int]] = field(default_factory=dict)  # worker -> seqs, sent once the above is durable
+    eval_acks: dict[str, list[int]] = field(default_factory=dict)  # worker -> evaluated epochs, likewise
     contexts: list[DealtContext] = field(default_factory=list)  # for the run's current worker
-    updated: bool = False  # the distribution changed (checkpoint, metrics)
+    welcome: Welcome | None = None  # the answer to a Hello
 
-    def merge(self, other: "Outcome") -> None:
+    def merge(self, other: Outcome) -> None:
         self.log_records += other.log_records
+        self.trace += other.trace
+        self.updates += other.updates
+        self.particles += other.particles
+        self.evaluations += other.evaluations
+        self.updated |= other.updated
         for worker, seqs in other.acks.items():
             self.acks.setdefault(worker, []).extend(seqs)
         for worker, epochs in other.eval_acks.items():
             self.eval_acks.setdefault(worker, []).extend(epochs)
-        self.evaluations += other.evaluations
         self.contexts += other.contexts
-        self.updated |= other.updated
+        self.welcome = other.welcome or self.welcome
 
 
 class RunSession:
@@ -61,27 +70,26 @@ class RunSession:
         self.last_eval_return = float("nan")
         self.last_eval_epoch = 0
         self.evaluated_epochs: set[int] = set()
-        self.update_rows: list[dict[str, Any]] = []  # one per distribution update, drained by the service
-        self.trace_rows: list[dict[str, Any]] = []  # one per applied episode: the curriculum trace
-        self.particle_rows: list[dict[str, Any]] = []  # the contexts in use, every PARTICLE_SNAPSHOT_EVERY updates
+        self.signals = tuple(self.curriculum.signals)  # what every episode must carry for this curriculum
 
     # -- workers ---------------------------------------------------------------------------------
 
-    def join(self, worker_id: str, preset: str) -> tuple[Welcome, list[DealtContext]]:
-        """A worker asks to serve this run: one learner at a time, so a second live one is refused."""
-        def refuse(reason: str) -> tuple[Welcome, list[DealtContext]]:
+    def join(self, worker_id: str, preset: str) -> Outcome:
+        """A worker asks to serve this run: one learner at a time, so a second live one is refused
+        (`busy`: worth asking again once the first one's token is gone)."""
+        def refuse(refusal: str, reason: str) -> Outcome:
             self.counts["join_refused"] += 1
-            return Welcome(self.spec.run_id, False, reason, {}, -1), []
+            return Outcome(welcome=Welcome.refused(self.spec.run_id, refusal, reason))
 
         if preset != self.spec.preset:
-            return refuse(f"run {self.spec.run_id} uses preset {self.spec.preset!r}, the worker has {preset!r}")
+            return refuse("wrong_preset", f"run {self.spec.run_id} uses preset {self.spec.preset!r}, the worker has {preset!r}")
         if self.worker not in (None, worker_id):
-            return refuse(f"run {self.spec.run_id} already has a live worker ({self.worker})")
+            return refuse("busy", f"run {self.spec.run_id} already has a live worker ({self.worker})")
         self.worker = worker_id
         self.counts["joins"] += 1
         self.next_seq.setdefault(worker_id, 0)
-        welcome = Welcome(self.spec.run_id, True, "", self.spec.to_config(), self.next_seq[worker_id] - 1)
-        return welcome, sorted(self.outstanding.values(), key=lambda d: d.context_id)
+        welcome = Welcome(self.spec.run_id, "", "", self.spec.to_config(), self.next_seq[worker_id] - 1, list(self.signals))
+        return Outcome(welcome=welcome, contexts=sorted(self.outstanding.values(), key=lambda d: d.context_id))
 
     def worker_lost(self, worker_id: str) -> None:
         """Its outstanding contexts stay outstanding: they go to the next worker that joins."""
@@ -92,10 +100,13 @@ class RunSession:
 
     # -- episodes --------------------------------------------------------------------------------
 
-    def receive_episode(self, message: EpisodeMessage, raw: bytes) -> Outcome:
+    def receive_episode(self, message: EpisodeMessage, raw: bytes | None) -> Outcome:
         worker = message.worker_id
         if worker not in self.next_seq:
             self.counts["rejected_unknown_worker"] += 1
+            return Outcome()
+        if set(message.signals) != set(self.signals):
+            self.counts["rejected_signals"] += 1  # a curriculum gets exactly the signals it asked for
             return Outcome()
         expected = self.next_seq[worker]
         if message.seq < expected:
@@ -113,9 +124,23 @@ class RunSession:
         return outcome
 
     def replay(self, message: EpisodeMessage) -> Outcome:
-        """Apply an episode from the log past the checkpoint, as it was applied before the restart."""
-        self.next_seq.setdefault(message.worker_id, message.seq)
+        """Apply an episode from the log past the checkpoint, as it was applied before the restart. The
+        log is the authority on order: a worker's logged seqs skip those acknowledged without being
+        applied (a context completed twice), so its next expected seq jumps to the logged one."""
+        worker = message.worker_id
+        self.next_seq[worker] = max(self.next_seq.get(worker, 0), message.seq)
         return self.receive_episode(message, None)
+
+    def resume(self, state: dict[str, Any] | None, log: list[EpisodeMessage]) -> Outcome:
+        """Back to a checkpoint (None: the start), then every logged episode past it replayed: the state
+        is then that of a session that never stopped. The outcome's rows are those of the replayed
+        episodes; its log records, acks and contexts are dropped (already durable; the worker rejoins)."""
+        if state is not None:
+            self.load_state_dict(state)
+        replayed = Outcome()
+        for message in log[self.dealer.applied:]:
+            replayed.merge(self.replay(message))
+        return Outcome(trace=replayed.trace, updates=replayed.updates, particles=replayed.particles)
 
     def _apply_in_order(self, message: EpisodeMessage, raw: bytes | None) -> Outcome:
         worker = message.worker_id
@@ -138,15 +163,16 @@ class RunSession:
         self.outstanding[new.context_id] = new
         self.env_steps += message.rewards.shape[0]
         self.counts["episodes_applied"] += 1
-        self.trace_rows.append(self.trace_row(message))
         updated = self.curriculum.version != version
+        outcome = Outcome(
+            log_records=[raw if raw is not None else to_bytes(message)], trace=[self.trace_row(message)],
+            updated=updated, acks={worker: [message.seq]}, contexts=[new] if self.worker is not None else [],
+        )
         if self.curriculum.reports != reports:  # CURROT's updates; a fixed distribution's windows
-            self.update_rows.append(self.update_row())
+            outcome.updates.append(self.update_row())
         if updated and self.curriculum.version % PARTICLE_SNAPSHOT_EVERY == 1:
-            self.particle_rows += self.particle_snapshot()
-        record = raw if raw is not None else to_bytes(message)
-        sends = [new] if self.worker is not None else []
-        return Outcome(log_records=[record], acks={worker: [message.seq]}, contexts=sends, updated=updated)
+            outcome.particles += self.particle_snapshot()
+        return outcome
 
     def trace_row(self, message: EpisodeMessage) -> dict[str, Any]:
         names = self.preset.context_space.names

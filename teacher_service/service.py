@@ -15,14 +15,14 @@ import traceback
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import zenoh
 
 from protocol.codec import ProtocolError
-from protocol.keys import NamespaceKeys, RunKeys, parse_key
-from protocol.messages import Ack, Limits, Status, from_bytes, limits_for, to_bytes
+from protocol.keys import NamespaceKeys, ParsedKey, RunKeys, parse_key
+from protocol.messages import Ack, Limits, Status, Welcome, from_bytes, limits_for, to_bytes
 from protocol.runspec import RunSpec
 from teacher_service.run_session import Outcome, RunSession
 from teacher_service.run_store import EpisodeLog, RunStore
@@ -53,31 +53,22 @@ class HostedRun:
         """Restore the latest checkpoint, then replay the episode log past it: the state is then that of
         a teacher that never stopped. Returns the number of episodes replayed."""
         state = self.store.load_checkpoint()
-        if state is not None:
-            self.session.load_state_dict(state)
+        applied = int(state["dealer"]["applied"]) if state is not None else 0
+        self.store.truncate_after(applied)
+        log_messages = [from_bytes(raw, "episode", self.limits) for raw in EpisodeLog.read(self.store.episodes.path)]
+        self.write_rows(self.session.resume(state, log_messages))
         # Evaluations written after the checkpoint are kept (the CSV is their record): a worker's
         # resend of one is a repeat, not a new row.
         self.session.evaluated_epochs |= {int(row["epoch"]) for row in self.store.evaluations.rows}
-        applied = self.session.dealer.applied
-        self.store.truncate_after(applied)
-        records = list(EpisodeLog.read(self.store.episodes.path))
-        for raw in records[applied:]:
-            # Already durable; the acks and contexts it produced go out when the worker joins again.
-            self.session.replay(from_bytes(raw, "episode", self.limits))
-            self.write_rows()
         self.store.save_checkpoint(self.session.state_dict())
-        return len(records) - applied
+        return len(log_messages) - applied
 
-    def write_rows(self) -> None:
-        """The trace, metrics and particle rows the session produced since the last call."""
-        session, store = self.session, self.store
-        store.trace.extend(session.trace_rows)
-        for row in session.update_rows:
-            store.log_metrics(row)
-        store.particles.extend(session.particle_rows)
-        session.trace_rows.clear()
-        session.update_rows.clear()
-        session.particle_rows.clear()
+    def write_rows(self, outcome: Outcome) -> None:
+        """The trace, metrics and particle rows of an outcome."""
+        self.store.trace.extend(outcome.trace)
+        for row in outcome.updates:
+            self.store.log_metrics(row)
+        self.store.particles.extend(outcome.particles)
 
     def publisher(self, key: str) -> Any:
         if key not in self.publishers:
@@ -159,6 +150,9 @@ class TeacherService:
         ]
         for run in self.runs.values():
             run.token = session.liveliness().declare_token(run.keys.alive_teacher)
+        self.handlers: dict[str, Callable[[HostedRun, ParsedKey, Any], Outcome | None]] = {
+            "hello": self._hello, "episode": self._episode, "evaluation": self._evaluation, "alive": self._alive,
+        }
 
     # -- the loop --------------------------------------------------------------------------------
 
@@ -181,17 +175,23 @@ class TeacherService:
         except queue.Empty:
             return
         for _ in range(DRAIN):
+            if item[0] == "hello":  # a Welcome's last_acked_seq must count durable episodes only
+                self._commit_all(outcomes)
             self._handle(item, outcomes)
             try:
                 item = self.inbox.get_nowait()
             except queue.Empty:
                 break
+        self._commit_all(outcomes)
+
+    def _commit_all(self, outcomes: dict[str, Outcome]) -> None:
         for run_id, outcome in outcomes.items():
             run = self.runs[run_id]
             try:
                 self._commit(run, outcome)
             except Exception as error:  # noqa: BLE001  (any failure of one run must not stop the others)
                 self._fail(run, error)
+        outcomes.clear()
 
     def _handle(self, item: tuple[str, Any, Any], outcomes: dict[str, Outcome]) -> None:
         kind, key, payload = item
@@ -204,37 +204,44 @@ class TeacherService:
             if run.failed and kind != "alive":
                 raise ProtocolError("run_id", f"run {parsed.run_id} failed on the teacher ({run.failed}); "
                                     "see FAILED in its run directory and the teacher's log", "run_failed")
-            if kind == "hello":
-                self._hello(run, payload)
-            elif kind == "episode":
-                message = from_bytes(payload, "episode", run.limits)
-                self._check_run_id(message.run_id, parsed.run_id)
-                outcomes.setdefault(parsed.run_id, Outcome()).merge(run.session.receive_episode(message, payload))
-            elif kind == "evaluation":
-                message = from_bytes(payload, "evaluation", run.limits)
-                self._check_run_id(message.run_id, parsed.run_id)
-                outcomes.setdefault(parsed.run_id, Outcome()).merge(run.session.receive_evaluation(message))
-            elif kind == "alive" and payload == zenoh.SampleKind.DELETE and parsed.worker_id:
-                if self._token_alive(key):
-                    # The loss of an old connection, reported after the worker reconnected and joined
-                    # again (seen after a teacher stalled past its lease): the worker is still here.
-                    run.session.counts["stale_worker_losses"] += 1
-                    log.info("run %s: worker %s lost an old connection; it is still alive", parsed.run_id, parsed.worker_id)
-                else:
-                    run.session.worker_lost(parsed.worker_id)
-                    log.info("run %s: worker %s gone; its contexts are taken back", parsed.run_id, parsed.worker_id)
+            outcome = self.handlers[kind](run, parsed, payload)
+            if outcome is not None:
+                outcomes.setdefault(parsed.run_id, Outcome()).merge(outcome)
         except ProtocolError as error:
             self.rejections[f"rejected_{error.reason_code}"] += 1
             log.warning("rejected %s on %s: %s", kind, key[:120], error)
             if kind == "hello":
-                _reply_error(payload, str(error))
+                _refuse_hello(payload, key, error)
         except Exception as error:  # noqa: BLE001  (any failure of one run must not stop the others)
             if run is None:
                 raise
             outcomes.pop(run.session.spec.run_id, None)  # not durable, so never acknowledged
             self._fail(run, error)
             if kind == "hello":
-                _reply_error(payload, f"run {run.session.spec.run_id} failed on the teacher ({run.failed})")
+                _refuse_hello(payload, key, ProtocolError(
+                    "run_id", f"run {run.session.spec.run_id} failed on the teacher ({run.failed})", "run_failed"))
+
+    def _episode(self, run: HostedRun, parsed: ParsedKey, payload: bytes) -> Outcome:
+        message = from_bytes(payload, "episode", run.limits)
+        _check_run_id(message.run_id, parsed.run_id)
+        return run.session.receive_episode(message, payload)
+
+    def _evaluation(self, run: HostedRun, parsed: ParsedKey, payload: bytes) -> Outcome:
+        message = from_bytes(payload, "evaluation", run.limits)
+        _check_run_id(message.run_id, parsed.run_id)
+        return run.session.receive_evaluation(message)
+
+    def _alive(self, run: HostedRun, parsed: ParsedKey, kind: zenoh.SampleKind) -> None:
+        if kind != zenoh.SampleKind.DELETE or not parsed.worker_id:
+            return
+        if self._token_alive(run.keys.alive_worker(parsed.worker_id)):
+            # The loss of an old connection, reported after the worker reconnected and joined
+            # again (seen after a teacher stalled past its lease): the worker is still here.
+            run.session.counts["stale_worker_losses"] += 1
+            log.info("run %s: worker %s lost an old connection; it is still alive", parsed.run_id, parsed.worker_id)
+        else:
+            run.session.worker_lost(parsed.worker_id)
+            log.info("run %s: worker %s gone; its contexts are taken back", parsed.run_id, parsed.worker_id)
 
     def _fail(self, run: HostedRun, error: Exception) -> None:
         log.exception("run %s failed and is stopped; the other runs go on", run.session.spec.run_id)
@@ -245,23 +252,18 @@ class TeacherService:
         tables, in milliseconds)."""
         return any(reply.ok is not None for reply in self.zenoh.liveliness().get(key, timeout=2.0))
 
-    def _check_run_id(self, run_id: str, key_run: str) -> None:
-        if run_id != key_run:
-            raise ProtocolError("run_id", f"{run_id!r} sent on the key of run {key_run!r}", "bad_field")
-
-    def _hello(self, run: HostedRun, query: Any) -> None:
+    def _hello(self, run: HostedRun, parsed: ParsedKey, query: Any) -> Outcome | None:
         raw = query.payload.to_bytes() if query.payload is not None else b""
         hello = from_bytes(raw, "hello", run.limits)
-        self._check_run_id(hello.run_id, run.session.spec.run_id)
-        welcome, contexts = run.session.join(hello.worker_id, hello.preset)
+        _check_run_id(hello.run_id, run.session.spec.run_id)
+        outcome = run.session.join(hello.worker_id, hello.preset)
         with query:
-            query.reply(query.key_expr, to_bytes(welcome))
-        if welcome.accepted:
-            log.info("run %s: worker %s joined", hello.run_id, hello.worker_id)
-            if contexts:
-                run.publisher(run.keys.contexts(hello.worker_id)).put(to_bytes(run.session.context_batch(contexts)))
-        else:
-            log.warning("run %s: refused worker %s: %s", hello.run_id, hello.worker_id, welcome.reason)
+            query.reply(query.key_expr, to_bytes(outcome.welcome))
+        if not outcome.welcome.accepted:
+            log.warning("run %s: refused worker %s: %s", hello.run_id, hello.worker_id, outcome.welcome.reason)
+            return None
+        log.info("run %s: worker %s joined", hello.run_id, hello.worker_id)
+        return outcome
 
     def _commit(self, run: HostedRun, outcome: Outcome) -> None:
         """Durable before acknowledged (log fsynced, trace and metrics written, checkpoint after an
@@ -277,7 +279,7 @@ class TeacherService:
             run.store.episodes.sync()
         for row in outcome.evaluations:
             run.store.log_evaluation(row)
-        run.write_rows()
+        run.write_rows(outcome)
         if outcome.updated:
             run.store.save_checkpoint(run.session.state_dict())
         for worker in {**outcome.acks, **outcome.eval_acks}:
@@ -310,9 +312,25 @@ def _ack(run: HostedRun, worker: str, seqs: list[int], eval_epochs: list[int]) -
                np.array(sorted(set(eval_epochs)), dtype=np.int64))
 
 
-def _reply_error(query: Any, text: str) -> None:
+def _check_run_id(run_id: str, key_run: str) -> None:
+    if run_id != key_run:
+        raise ProtocolError("run_id", f"{run_id!r} sent on the key of run {key_run!r}", "bad_field")
+
+
+HELLO_REFUSALS = {"unknown_run": "unknown_run", "run_failed": "run_failed", "bad_version": "protocol_version"}
+
+
+def _refuse_hello(query: Any, key: str, error: ProtocolError) -> None:
+    """A typed Welcome refusal (any other rejected Hello is `bad_hello`); a key too bad to name a run
+    in the reply gets an error reply instead."""
     try:
         with query:
-            query.reply_err(text.encode())
+            try:
+                run_id = parse_key(key).run_id
+            except ProtocolError:
+                query.reply_err(str(error).encode())
+                return
+            refusal = HELLO_REFUSALS.get(error.reason_code, "bad_hello")
+            query.reply(query.key_expr, to_bytes(Welcome.refused(run_id, refusal, str(error)[:MAX_REASON])))
     except Exception:  # noqa: BLE001  a query that is already gone cannot be answered
         log.debug("could not answer a rejected hello", exc_info=True)

@@ -9,7 +9,7 @@ from protocol import codec
 from protocol.codec import ProtocolError, decode, encode
 from protocol.episode import Episode
 from protocol.messages import (
-    KINDS, PROTOCOL_VERSION, SMALL_MESSAGE_BYTES, Ack, ContextBatch, EpisodeMessage, EvaluationMessage,
+    KINDS, MAX_SIGNALS, PROTOCOL_VERSION, REFUSALS, RETRYABLE_REFUSALS, SMALL_MESSAGE_BYTES, Ack, ContextBatch, EpisodeMessage, EvaluationMessage,
     Hello, Limits, Status, Welcome, from_bytes, largest_limit, limits_for, to_bytes,
 )
 from protocol.presets import POINT_MASS
@@ -34,16 +34,18 @@ def episode(t: int = 5, dtype=np.float64, **changes) -> EpisodeMessage:
 def samples() -> list:
     return [
         Hello(worker_id="w_1", run_id="run-1", preset="point_mass"),
-        Welcome(run_id="run-1", accepted=True, reason="", last_acked_seq=-1,
-                config={"currot.delta": 4.0, "seed": 3, "method": "cp_drl", "wait": True}),
+        Welcome(run_id="run-1", refusal="", reason="", last_acked_seq=-1,
+                config={"currot.delta": 4.0, "seed": 3, "method": "cp_drl", "wait": True}, signals=["value"]),
         ContextBatch(run_id="run-1", contexts=np.array([[-4.0, 0.5], [4.0, 8.0], [0.1, 2.2]]),
                      context_ids=np.array([0, 1, 2]), distribution_versions=np.array([0, 0, 1])),
         episode(),
         episode(t=T_MAX, dtype=np.float32),
+        episode(t=3, signals={"value": np.array([0.5, 0.25, -1.0])}),
         Ack(run_id="run-1", worker_id="w_1", seqs=np.array([0, 1, 5]), eval_epochs=np.array([5])),
         EvaluationMessage(run_id="run-1", worker_id="w_1", epoch=5, env_steps=20480,
                           discounted_returns=np.array([1.0, 2.5]), undiscounted_returns=np.array([3.0, -1.0]),
                           successes=np.array([True, False])),
+        Welcome.refused("run-1", "busy", "run run-1 already has a live worker (w_0)"),
         Status(run_id="run-1", epoch=1, env_steps=4096, episodes_applied=80, updates=2, w2_to_target=3.2,
                threshold_reached=False, particles=POINT_MASS.sample_initial(100, np.random.default_rng(1)),
                last_eval_return=math.nan),
@@ -54,7 +56,11 @@ def assert_same(a, b) -> None:
     assert type(a) is type(b)
     for name, value in vars(a).items():
         other = getattr(b, name)
-        if isinstance(value, np.ndarray):
+        if name == "signals" and isinstance(value, dict):
+            assert sorted(other) == sorted(value), name
+            for key, array in value.items():
+                assert other[key].dtype == array.dtype and other[key].tobytes() == array.tobytes(), key
+        elif isinstance(value, np.ndarray):
             assert other.dtype == value.dtype and other.shape == value.shape, name
             assert other.tobytes() == value.tobytes(), name
         elif isinstance(value, float) and math.isnan(value):
@@ -102,8 +108,9 @@ def test_to_bytes_refuses_non_messages():
 def test_limits_follow_the_preset():
     assert isinstance(LIMITS, Limits) and LIMITS.preset is POINT_MASS
     big = 2**63 - 1
+    signals = {f"s{i}".rjust(64, "x"): np.zeros(T_MAX) for i in range(MAX_SIGNALS)}
     longest = len(to_bytes(episode(t=T_MAX, run_id="r" * 64, worker_id="w" * 64, seq=big, context_id=big,
-                                   distribution_version=big)))
+                                   distribution_version=big, signals=signals)))
     assert longest < LIMITS.for_kind("episode") <= longest * 1.25 + 4096
     assert all(LIMITS.for_kind(kind) >= SMALL_MESSAGE_BYTES for kind in KINDS if kind != "episode")
     assert largest_limit() >= LIMITS.largest
@@ -145,7 +152,7 @@ EP = episode()
 CB = samples()[2]
 WELCOME = samples()[1]
 STATUS = samples()[-1]
-EVAL = samples()[6]
+EVAL = samples()[7]
 
 
 @pytest.mark.parametrize("data", [b"\xff\x00garbage", to_bytes(EP)[:-3], to_bytes(EP)[:10], b""])
@@ -158,8 +165,8 @@ def test_a_message_must_be_a_map():
 
 
 def test_version_mismatch_names_both_versions():
-    error = reject(wire(EP, version=2), "episode", "episode.version", "bad_version")
-    assert "version 2" in str(error) and f"version {PROTOCOL_VERSION}" in str(error)
+    error = reject(wire(EP, version=PROTOCOL_VERSION - 1), "episode", "episode.version", "bad_version")
+    assert f"version {PROTOCOL_VERSION - 1}" in str(error) and f"version {PROTOCOL_VERSION}" in str(error)
     reject(wire(EP, version=None), "episode", "episode.version", "bad_version")
     reject(wire(EP, version="1"), "episode", "episode.version", "bad_version")
 
@@ -275,12 +282,39 @@ def test_welcome_rules():
     reject(wire(WELCOME, config={"a": math.nan}), "welcome", "welcome.config['a']", "not_finite")
     reject(wire(WELCOME, config={"a b": 1}), "welcome", "welcome.config[key]", "bad_name")
     reject(wire(WELCOME, config=[1]), "welcome", "welcome.config", "bad_field")
+    reject(wire(WELCOME, refusal="maybe"), "welcome", "welcome.refusal", "bad_field")
+    reject(wire(WELCOME, refusal=True), "welcome", "welcome.refusal", "bad_field")
+    reject(wire(WELCOME, signals=["value", "value"]), "welcome", "welcome.signals", "bad_field")
+    reject(wire(WELCOME, signals=["a*b"]), "welcome", "welcome.signals[0]", "bad_name")
+    reject(wire(WELCOME, signals=[f"s{i}" for i in range(MAX_SIGNALS + 1)]), "welcome", "welcome.signals", "bad_field")
+
+
+def test_refusals_are_typed_and_only_busy_is_worth_retrying():
+    refused = from_bytes(to_bytes(Welcome.refused("run-1", "run_failed", "it raised")), "welcome", LIMITS)
+    assert (refused.accepted, refused.refusal, refused.reason) == (False, "run_failed", "it raised")
+    assert from_bytes(to_bytes(WELCOME), "welcome", LIMITS).accepted
+    assert RETRYABLE_REFUSALS == ("busy",) and set(RETRYABLE_REFUSALS) <= set(REFUSALS)
+    with pytest.raises(ValueError, match="unknown refusal"):
+        Welcome.refused("run-1", "", "an accepted welcome is not a refusal")
+
+
+def test_signals_are_one_finite_float_per_step():
+    good = episode(t=3, signals={"value": np.array([0.5, 0.25, -1.0], np.float32)})
+    assert from_bytes(to_bytes(good), "episode", LIMITS).signals["value"].tolist() == [0.5, 0.25, -1.0]
+    reject(wire(good, signals={"value": np.zeros(4)}), "episode", "episode.signals['value']", "bad_shape")
+    reject(wire(good, signals={"value": np.zeros((3, 1))}), "episode", "episode.signals['value']", "bad_shape")
+    reject(wire(good, signals={"value": np.array([0.0, np.nan, 1.0])}), "episode", "episode.signals['value']",
+           "not_finite")
+    reject(wire(good, signals={"value": np.zeros(3, np.int64)}), "episode", "episode.signals['value']", "bad_dtype")
+    reject(wire(good, signals={"v a": np.zeros(3)}), "episode", "episode.signals[key]", "bad_name")
+    reject(wire(good, signals={f"s{i}": np.zeros(3) for i in range(MAX_SIGNALS + 1)}), "episode", "episode.signals",
+           "bad_field")
 
 
 def test_hello_and_ack_rules():
     hello = samples()[0]
     reject(wire(hello, preset="point mass"), "hello", "hello.preset", "bad_name")
-    ack = samples()[5]
+    ack = samples()[6]
     reject(wire(ack, seqs=np.array([1, -2])), "ack", "ack.seqs", "bad_field")
     reject(wire(ack, eval_epochs=np.array([-1])), "ack", "ack.eval_epochs", "bad_field")
     reject(wire(ack, eval_epochs=np.array([[1]])), "ack", "ack.eval_epochs", "bad_shape")
@@ -310,5 +344,5 @@ def test_a_non_string_kind_is_an_unknown_kind_not_a_crash():
 
     for kind in (np.zeros(3), [1, 2], {"a": 1}, 7, None):
         with pytest.raises(ProtocolError) as error:
-            from_bytes(encode({"kind": kind, "version": 1}), "episode", limits_for(POINT_MASS))
+            from_bytes(encode({"kind": kind, "version": PROTOCOL_VERSION}), "episode", limits_for(POINT_MASS))
         assert error.value.reason_code == "unknown_kind"

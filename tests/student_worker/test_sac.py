@@ -16,6 +16,7 @@ from protocol.episode import Episode
 from protocol.presets import STUMP_TRACKS_TRIVIAL, SACSettings, stump_tracks_test_set
 from student_worker.envs import STUMP_TRACKS_ID
 from student_worker.learners import make_sac
+from student_worker.contextual import recording
 from student_worker.training import Student
 
 TINY = replace(
@@ -65,9 +66,9 @@ def test_buffer_keeps_the_smaller_of_setting_and_run():
 
 def test_unknown_learner_and_ragged_epoch_rejected():
     with pytest.raises(ValueError, match="learner"):
-        Student(replace(TINY, learner="dqn"), 0, lambda: np.zeros(2), lambda c, e: None, total_epochs=1)
+        Student(replace(TINY, learner="dqn"), 0, recording(lambda: np.zeros(2), None, 0.99), total_epochs=1)
     with pytest.raises(ValueError, match="train_freq"):
-        Student(replace(TINY, epoch_steps=305), 0, lambda: np.zeros(2), lambda c, e: None, total_epochs=1)
+        Student(replace(TINY, epoch_steps=305), 0, recording(lambda: np.zeros(2), None, 0.99), total_epochs=1)
 
 
 @pytest.mark.slow
@@ -83,7 +84,7 @@ def test_tiny_sac_student_learns_and_reports():
 
     preset = replace(TINY, eval_episodes=2, eval_every=2, sample_evaluation=lambda n, rng: stump_tracks_test_set()[:n])
     student = Student(
-        preset, 0, next_context, lambda c, e: episodes.append((c, e)),
+        preset, 0, recording(next_context, lambda c, e: episodes.append((c, e)), preset.gamma),
         lambda epoch, steps, result: evaluations.append((epoch, steps, result)), total_epochs=2,
     )
     assert isinstance(student.model, SAC) and student.model.replay_buffer.buffer_size == 600

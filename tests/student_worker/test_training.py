@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 
 from protocol.presets import POINT_MASS
+from student_worker.contextual import recording
 from student_worker.training import Student
 
 TINY = replace(POINT_MASS, ppo=replace(POINT_MASS.ppo, n_steps=128, batch_size=64, n_epochs=1), epoch_steps=128)
@@ -17,7 +18,7 @@ def test_training_and_restoring_create_no_sb3_folders(tmp_path, monkeypatch):
     scratch.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     rng = np.random.default_rng(0)
-    student = Student(TINY, 0, lambda: TINY.context_space.uniform(1, rng)[0], lambda c, e: None, total_epochs=2)
+    student = Student(TINY, 0, recording(lambda: TINY.context_space.uniform(1, rng)[0], None, TINY.gamma), total_epochs=2)
     student.train(1)
     student.model.save(tmp_path / "model.zip")
     student.restore(tmp_path / "model.zip", epoch=1)
@@ -30,7 +31,7 @@ def test_point_mass_protocol_has_no_evaluation_after_the_last_epoch():
     point_mass = replace(TINY, eval_every=2, eval_episodes=2)
     rng = np.random.default_rng(0)
     epochs = []
-    student = Student(point_mass, 0, lambda: point_mass.context_space.uniform(1, rng)[0], lambda c, e: None,
+    student = Student(point_mass, 0, recording(lambda: point_mass.context_space.uniform(1, rng)[0], None, TINY.gamma),
                       lambda epoch, steps, result: epochs.append(epoch), total_epochs=4)
     student.train(4)
     assert epochs == [0, 2]  # the paper's checkpoints 0, 5, ..., 195 of 200 epochs
@@ -42,5 +43,5 @@ def test_ppo_sees_time_limit_ends_as_terminal_unless_bootstrapping_is_switched_o
     rng = np.random.default_rng(0)
     for bootstrap, wrapped in ((False, True), (True, False)):
         preset = replace(TINY, ppo=replace(TINY.ppo, bootstrap_timeouts=bootstrap))
-        student = Student(preset, 0, lambda: preset.context_space.uniform(1, rng)[0], lambda c, e: None, total_epochs=1)
+        student = Student(preset, 0, recording(lambda: preset.context_space.uniform(1, rng)[0], None, TINY.gamma), total_epochs=1)
         assert isinstance(student.vec_env.envs[0], TruncationAsTermination) is wrapped

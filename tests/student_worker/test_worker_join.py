@@ -4,7 +4,7 @@ from pathlib import Path
 import pytest
 
 from protocol.codec import decode, encode
-from protocol.messages import Welcome, to_bytes
+from protocol.messages import PROTOCOL_VERSION, Welcome, to_bytes
 from protocol.keys import RunKeys
 from protocol.zenoh_config import build_config, open_session
 from student_worker.worker import StudentWorker, WorkerRefused
@@ -16,8 +16,8 @@ def test_a_teacher_speaking_another_protocol_version_is_refused(tmp_path):
     teacher = open_session(build_config("teacher", listen=[endpoint]))
     worker_session = open_session(build_config("worker", connect=[endpoint]))
     try:
-        welcome = decode(to_bytes(Welcome("pm-1", True, "", {}, -1)), 10**6)
-        future = encode({**welcome, "version": 2})
+        welcome = decode(to_bytes(Welcome("pm-1", "", "", {}, -1)), 10**6)
+        future = encode({**welcome, "version": PROTOCOL_VERSION + 1})
 
         def answer(query) -> None:
             with query:
@@ -25,8 +25,9 @@ def test_a_teacher_speaking_another_protocol_version_is_refused(tmp_path):
 
         queryable = teacher.declare_queryable(RunKeys("ns", "pm-1").hello, answer)
         worker = StudentWorker(worker_session, "ns", "pm-1", "point_mass", Path(tmp_path), join_timeout_s=10)
-        with pytest.raises(WorkerRefused, match="version 2.*version 1"):
+        with pytest.raises(WorkerRefused, match=f"version {PROTOCOL_VERSION + 1}.*version {PROTOCOL_VERSION}") as refused:
             worker.join()
+        assert refused.value.refusal == "protocol_version"
         worker.close()
         queryable.undeclare()
     finally:
@@ -43,8 +44,9 @@ def test_a_run_of_another_preset_is_refused_by_the_teacher(tmp_path):
         try:
             worker = StudentWorker(session, job.namespace, job.runs()[0].run_id, "stump_tracks_trivial",
                                    Path(tmp_path), join_timeout_s=30)
-            with pytest.raises(WorkerRefused, match="uses preset 'point_mass'"):
+            with pytest.raises(WorkerRefused, match="uses preset 'point_mass'") as refused:
                 worker.join()
+            assert refused.value.refusal == "wrong_preset"
             worker.close()
         finally:
             session.close()

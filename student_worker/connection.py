@@ -1,0 +1,209 @@
+"""One run's link to its teacher over Zenoh: a thin adapter around the pure StudentSession.
+
+Episodes and evaluations are published reliably with congestion control BLOCK and kept until the
+teacher acknowledges them; the session says when to send them again (after a while, and after a
+rejoin when the teacher's token reappears). Episodes are also spooled to disk, so a restarted worker
+sends them again; an evaluation lost with its worker is made again, since a restarted worker
+evaluates its checkpoint's epoch again. Zenoh callbacks only enqueue; the rest happens in `poll`,
+on the caller's thread.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import socket
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import zenoh
+
+from protocol.codec import ProtocolError
+from protocol.episode import Episode
+from protocol.keys import RunKeys
+from protocol.messages import Limits, from_bytes, limits_for, to_bytes
+from protocol.presets import get_preset
+from protocol.runspec import RunSpec
+from student_worker.evaluation import EvaluationResult
+from student_worker.session import Sends, StudentSession, WorkerRefused
+from student_worker.spool import Spool
+
+log = logging.getLogger("cpdrl.worker")
+BLOCK, RELIABLE = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
+POLL_S = 0.2
+HELLO_TIMEOUT_S = 2.0
+
+
+def default_worker_id(run_id: str) -> str:
+    """<host>-<run>: stable across restarts, so a restarted worker finds its spool and checkpoint."""
+    host = "".join(ch if ch.isalnum() or ch in "-_." else "-" for ch in socket.gethostname())[:20]
+    return f"{host}-{run_id}"[-64:].lstrip("-._") or run_id
+
+
+class TeacherConnection:
+    def __init__(
+        self, session: zenoh.Session, namespace: str, run_id: str, preset: str, spool_dir: Path,
+        worker_id: str | None = None, join_timeout_s: float = 120.0,
+    ) -> None:
+        self.zenoh = session
+        self.keys = RunKeys(namespace, run_id)
+        self.worker_id = worker_id or default_worker_id(run_id)
+        self.limits: Limits = limits_for(get_preset(preset))
+        self.session = StudentSession(run_id, self.worker_id, preset)
+        self.spool = Spool(Path(spool_dir) / f"spool-{self.worker_id}")
+        self.join_timeout_s = join_timeout_s
+        self.spec: RunSpec | None = None  # the run's resolved config, once joined
+        self.wrapped = False  # a TeacherContexts uses this connection (one per run)
+        self.inbox: queue.Queue[tuple[str, Any]] = queue.Queue()
+        self.handlers: dict[str, Callable[[Any], None]] = {
+            "contexts": self._on_contexts, "ack": self._on_ack, "status": self._on_status, "teacher": self._on_teacher,
+        }
+        put = self.inbox.put
+        self._handles = [
+            session.declare_subscriber(self.keys.contexts(self.worker_id), lambda s: put(("contexts", s.payload.to_bytes()))),
+            session.declare_subscriber(self.keys.acks(self.worker_id), lambda s: put(("ack", s.payload.to_bytes()))),
+            session.liveliness().declare_subscriber(self.keys.alive_teacher, lambda s: put(("teacher", s.kind)), history=True),
+            session.declare_subscriber(self.keys.status, lambda s: put(("status", s.payload.to_bytes()))),
+        ]
+        self.token: Any = None  # declared by the first join, once no other process holds this worker id
+        self.episodes = session.declare_publisher(self.keys.episodes, congestion_control=BLOCK, reliability=RELIABLE)
+        self.evaluations = session.declare_publisher(self.keys.eval, congestion_control=BLOCK, reliability=RELIABLE)
+
+    # -- joining ---------------------------------------------------------------------------------
+
+    def join(self) -> RunSpec:
+        """Say Hello until the teacher answers; only a `busy` refusal is worth asking again."""
+        deadline = time.monotonic() + self.join_timeout_s
+        if self.token is None:
+            self._claim_worker_id(deadline)
+        last_reason = "no teacher answered"
+        while time.monotonic() < deadline:
+            answered, sends = self._hello()
+            if sends is not None:
+                self._send(sends)
+                log.info("joined run %s as %s", self.keys.run_id, self.worker_id)
+                self.spec = RunSpec.from_config(self.session.config)
+                return self.spec
+            if answered:
+                last_reason = "the run's previous worker is still live"  # its token may not have gone yet
+            time.sleep(0.5)
+        raise TimeoutError(f"could not join run {self.keys.run_id} within {self.join_timeout_s:.0f} s: {last_reason}")
+
+    def _claim_worker_id(self, deadline: float) -> None:
+        """Declare this worker's token once no live one is on its key. Two learners under one worker id
+        would share its sequence numbers and contexts, and the teacher would drop half their episodes
+        as repeats; a restarted worker waits here until its predecessor's token has gone (its lease)."""
+        key = self.keys.alive_worker(self.worker_id)
+        while any(reply.ok is not None for reply in self.zenoh.liveliness().get(key, timeout=HELLO_TIMEOUT_S)):
+            if time.monotonic() > deadline:
+                raise TimeoutError(
+                    f"worker id {self.worker_id} of run {self.keys.run_id} is held by a live process: "
+                    "give each learner its own worker id, or stop the other one"
+                )
+            time.sleep(0.5)
+        self.token = self.zenoh.liveliness().declare_token(key)
+
+    def _hello(self) -> tuple[bool, Sends | None]:
+        """One Hello: (whether a teacher answered, the session's sends once joined)."""
+        payload = to_bytes(self.session.hello())
+        for reply in self.zenoh.get(self.keys.hello, payload=payload, timeout=HELLO_TIMEOUT_S):
+            if reply.ok is None:
+                reason = reply.err.payload.to_bytes().decode(errors="replace")
+                raise WorkerRefused("bad_hello", f"teacher refused run {self.keys.run_id}: {reason}")
+            try:
+                welcome = from_bytes(reply.ok.payload.to_bytes(), "welcome", self.limits)
+            except ProtocolError as error:  # e.g. a teacher speaking another protocol version
+                raise WorkerRefused(
+                    "protocol_version" if error.reason_code == "bad_version" else "bad_hello",
+                    f"cannot understand the teacher of run {self.keys.run_id}: {error}",
+                ) from None
+            return True, self.session.welcome(welcome, time.monotonic())
+        return False, None
+
+    def restore_spool(self) -> int:
+        """After a crash: send again the spooled episodes the teacher has not acknowledged."""
+        sends = self.session.restore(self.spool.load(), time.monotonic())
+        self._send(sends)
+        return len(sends.episodes)
+
+    # -- what a learner calls --------------------------------------------------------------------
+
+    def next_context(self) -> np.ndarray:
+        """Block until the teacher has dealt a context (this is where the credit window can make us wait)."""
+        while (context := self.session.next_context()) is None:
+            self.poll(timeout=POLL_S)
+        return context
+
+    def report_episode(self, episode: Episode) -> None:
+        self._send(self.session.episode(episode, time.monotonic()))
+        self.poll(timeout=0.0)
+
+    def report_evaluation(self, epoch: int, env_steps: int, result: EvaluationResult) -> None:
+        self._send(self.session.evaluation(
+            epoch, env_steps, result.discounted_returns, result.undiscounted_returns, result.successes, time.monotonic()
+        ))
+
+    def finish(self, ack_timeout_s: float = 60.0) -> None:
+        """Wait until the teacher has acknowledged everything sent."""
+        deadline = time.monotonic() + ack_timeout_s
+        while not self.session.settled and time.monotonic() < deadline:
+            self.poll(timeout=POLL_S)
+        if not self.session.settled:
+            raise TimeoutError(
+                f"{len(self.session.unacked)} episodes and {len(self.session.unacked_evals)} evaluations "
+                f"still unacknowledged after {ack_timeout_s:.0f} s"
+            )
+
+    # -- the inbox -------------------------------------------------------------------------------
+
+    def poll(self, timeout: float) -> None:
+        """Handle what the teacher sent, then send again what has waited too long for its ack."""
+        try:
+            item = self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait()
+        except queue.Empty:
+            item = None
+        while item is not None:
+            kind, payload = item
+            try:
+                self.handlers[kind](payload)
+            except ProtocolError as error:
+                log.warning("ignored a bad %s message from the teacher: %s", kind, error)
+            try:
+                item = self.inbox.get_nowait()
+            except queue.Empty:
+                item = None
+        self._send(self.session.due(time.monotonic()))
+
+    def _on_contexts(self, payload: bytes) -> None:
+        self.session.receive_contexts(from_bytes(payload, "contexts", self.limits))
+
+    def _on_ack(self, payload: bytes) -> None:
+        self._send(self.session.receive_ack(from_bytes(payload, "ack", self.limits)))
+
+    def _on_status(self, payload: bytes) -> None:
+        self.session.receive_status(from_bytes(payload, "status", self.limits))
+
+    def _on_teacher(self, kind: zenoh.SampleKind) -> None:
+        if kind == zenoh.SampleKind.DELETE:
+            self.session.teacher_gone()
+            log.warning("the teacher is gone; keeping %d unacknowledged episodes until it returns", len(self.session.unacked))
+        elif self.session.teacher_back():
+            log.warning("the teacher is back: joining again and resending %d episodes", len(self.session.unacked))
+            self.join()
+
+    def _send(self, sends: Sends) -> None:
+        for seq, payload in sends.spool:
+            self.spool.put(seq, payload)
+        for payload in sends.episodes:
+            self.episodes.put(payload)
+        for payload in sends.evaluations:
+            self.evaluations.put(payload)
+        for seq in sends.forget:
+            self.spool.remove(seq)
+
+    def close(self) -> None:
+        if self.token is not None:
+            self.token.undeclare()
+        for handle in self._handles:
+            handle.undeclare()

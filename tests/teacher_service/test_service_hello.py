@@ -1,0 +1,70 @@
+"""TeacherService's loop: a Welcome answers only after the episodes before it in the inbox are durable.
+
+A restarted worker forgets the spooled episodes below Welcome.last_acked_seq; were that seq to count an
+episode applied in memory but not yet in the log, a teacher dying before its commit would lose it.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from protocol.episode import Episode
+from protocol.keys import RunKeys
+from protocol.messages import EpisodeMessage, Hello, from_bytes, limits_for, to_bytes
+from protocol.runspec import RunSpec
+from protocol.zenoh_config import build_config, open_session
+from student_worker.scripted import synthetic_episode
+from teacher_service.run_store import EpisodeLog
+from teacher_service.service import TeacherService
+from tests.service_helpers import free_endpoint
+
+
+class HelloQuery:
+    """Stands in for the zenoh.Query a Hello arrives as, so the test decides where it sits in the inbox;
+    it notes how many episodes the log held when it was answered."""
+
+    def __init__(self, hello: Hello, key: str, log: Path) -> None:
+        self.payload = _Payload(to_bytes(hello))
+        self.key_expr = key
+        self.log = log
+        self.answers: list[tuple[bytes, int]] = []
+
+    def reply(self, key: str, payload: bytes) -> None:
+        self.answers.append((payload, sum(1 for _ in EpisodeLog.read(self.log))))
+
+    def __enter__(self) -> HelloQuery:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+
+class _Payload:
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def to_bytes(self) -> bytes:
+        return self.data
+
+
+def test_a_welcome_counts_only_episodes_already_durable(tmp_path):
+    spec = RunSpec(run_id="pm-1", preset="point_mass", method="random", seed=1, epochs=1)
+    keys, limits = RunKeys("ns", spec.run_id), limits_for(spec.resolved_preset())
+    session = open_session(build_config("teacher", listen=[free_endpoint()]))
+    service = TeacherService([spec], "ns", tmp_path, session)
+    log = tmp_path / spec.run_id / "episodes.log"
+    try:
+        first = HelloQuery(Hello("w1", spec.run_id, "point_mass"), keys.hello, log)
+        service.inbox.put(("hello", keys.hello, first))
+        service.step(timeout=1.0)
+        dealt = service.runs[spec.run_id].session.outstanding[0]
+        episode: Episode = synthetic_episode(dealt.context, 4, 2, 3, None)
+        message = EpisodeMessage.from_episode(spec.run_id, "w1", 0, dealt.context_id, dealt.version, episode)
+        again = HelloQuery(Hello("w1", spec.run_id, "point_mass"), keys.hello, log)
+        service.inbox.put(("episode", keys.episodes, to_bytes(message)))
+        service.inbox.put(("hello", keys.hello, again))  # drained in the same turn as the episode
+        service.step(timeout=1.0)
+        (payload, logged), = again.answers
+        assert from_bytes(payload, "welcome", limits).last_acked_seq == 0 and logged == 1
+    finally:
+        service.close()
+        session.close()
