@@ -34,9 +34,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from teacher_cost import machine, summary, write
 
 from protocol.presets import POINT_MASS
-from teacher_cost import machine, summary, write
 
 EPOCHS = 8
 JOB = {"methods": ["cp_drl"], "seeds": [1], "window": 2, "workers": 1,

@@ -18,11 +18,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from report_stats import METHOD_ORDER, Run, by_method, fmt, load_runs, t_interval, welch_test  # noqa: E402
+from results_page import POINT_MASS as TITLE  # noqa: E402
+from results_page import write_section
 
 from cpdrl.records import current_commit  # noqa: E402
 from protocol.presets import POINT_MASS  # noqa: E402
-from report_stats import METHOD_ORDER, Run, by_method, fmt, load_runs, t_interval, welch_test  # noqa: E402
-from results_page import POINT_MASS as TITLE, write_section  # noqa: E402
 
 EPOCH_STEPS = 4096
 FINAL_EPOCH = 195
@@ -40,12 +41,17 @@ NOTES = Path(__file__).with_name("point_mass_notes.md")
 INVESTIGATION = Path("results/point_mass_investigation")
 PLATEAU_EPOCHS = (75, 95)  # the investigation's 100-epoch runs: past the plateau of the 200-epoch curves
 VARIANTS = {  # what each configs/point_mass_investigation/<variant>.toml changes, and from which baseline
-    "bootstrap_off": ("PPO does not bootstrap at the time limit (`[ppo] bootstrap_timeouts = false`), as the reference's SB3 1.3.0", "bootstrap"),
-    "cm_shuffled": ("CP-DRL ranks each context with another episode's bonus of its batch (`bonus_pairing = \"shuffled\"`)", "bootstrap"),
-    "cm_batch_mean": ("CP-DRL ranks every context with the batch's mean bonus, i.e. CURROT with δ lowered by the running mean bonus (`bonus_pairing = \"batch_mean\"`)", "default"),
+    "bootstrap_off": ("PPO does not bootstrap at the time limit (`[ppo] bootstrap_timeouts = false`), as the "
+                      "reference's SB3 1.3.0", "bootstrap"),
+    "cm_shuffled": ("CP-DRL ranks each context with another episode's bonus of its batch "
+                    "(`bonus_pairing = \"shuffled\"`)", "bootstrap"),
+    "cm_batch_mean": ("CP-DRL ranks every context with the batch's mean bonus, i.e. CURROT with δ lowered by the "
+                      "running mean bonus (`bonus_pairing = \"batch_mean\"`)", "default"),
     "n_update_20": ("a teacher update every 20 episodes instead of 40 (`n_update = 20`)", "default"),
-    "alignment_reference": ("the reference code's off-by-one alignment of the causal models (`alignment = \"reference\"`)", "default"),
-    "separate_networks": ("SB3 2.x's separate actor and critic instead of the shared trunk (`[ppo] shared_trunk = false`)", "default"),
+    "alignment_reference": ("the reference code's off-by-one alignment of the causal models "
+                            "(`alignment = \"reference\"`)", "default"),
+    "separate_networks": ("SB3 2.x's separate actor and critic instead of the shared trunk "
+                          "(`[ppo] shared_trunk = false`)", "default"),
 }
 BASELINE_NAMES = {"bootstrap": "bootstrap on", "default": "project default"}
 
@@ -65,7 +71,8 @@ def threshold_epoch(run: Run) -> float:
 
 
 def caption(figure: str) -> str:
-    return f"`python bench/reproduce_point_mass.py` at commit {current_commit()}, from the records in results/point_mass/"
+    return (f"`python bench/reproduce_point_mass.py` at commit {current_commit()}, from the records in "
+            "results/point_mass/")
 
 
 # --- figures -------------------------------------------------------------------------------------
@@ -140,7 +147,8 @@ def plot_particles(groups: dict[str, list[Run]], path: Path) -> None:
             epoch = int(p["episodes"][at][0]) if at.any() else 0
             ax.scatter(p["gate_pos"][at], p["gate_width"][at], s=6, alpha=0.6)
             ax.scatter([-TARGET_POS, TARGET_POS], [TARGET_WIDTH] * 2, marker="*", s=120, c="red", label="target")
-            ax.set(xlim=(-4.2, 4.2), ylim=(0.3, 8.2), title=f"{method} s{run.seed}, update {int(update)} ({epoch} episodes)")
+            ax.set(xlim=(-4.2, 4.2), ylim=(0.3, 8.2),
+                   title=f"{method} s{run.seed}, update {int(update)} ({epoch} episodes)")
             ax.title.set_fontsize(8)
     for ax in axes[-1]:
         ax.set_xlabel("gate position")
@@ -188,7 +196,8 @@ def plot_bonus(groups: dict[str, list[Run]], path: Path, delta: float) -> None:
 
 def summary_table(groups: dict[str, list[Run]]) -> list[str]:
     lines = [
-        "| method | seeds | return at epoch 195 | mean over epochs 150–195 | paper, epoch 195 | first epoch ≥ 5 (median; never) | wall time per run |",
+        "| method | seeds | return at epoch 195 | mean over epochs 150–195 | paper, epoch 195 "
+        "| first epoch ≥ 5 (median; never) | wall time per run |",
         "|---|---|---|---|---|---|---|",
     ]
     for method, runs in groups.items():
@@ -214,18 +223,21 @@ def welch(groups: dict[str, list[Run]]) -> list[str]:
         ("mean over epochs 150–195", lambda r: window_mean(r, LATE_EPOCHS)),
         (f"mean over epochs {EARLY_EPOCHS[0]}–{EARLY_EPOCHS[1]} (speed)", lambda r: window_mean(r, EARLY_EPOCHS)),
     ):
-        test = welch_test(np.array([metric(r) for r in groups["cp_drl"]]), np.array([metric(r) for r in groups["currot"]]))
+        test = welch_test(np.array([metric(r) for r in groups["cp_drl"]]),
+                          np.array([metric(r) for r in groups["currot"]]))
         if test is None:
             lines.append(f"- {label}: too few seeds for a Welch test.")
             continue
         difference, t, p, n_a, n_b = test
-        lines.append(f"- {label}: CP-DRL − CURROT = {difference:+.2f}, Welch t = {t:.2f}, p = {p:.3f} ({n_a} vs {n_b} seeds)")
+        lines.append(f"- {label}: CP-DRL − CURROT = {difference:+.2f}, Welch t = {t:.2f}, p = {p:.3f} "
+                     f"({n_a} vs {n_b} seeds)")
     return lines
 
 
 def per_run_table(runs: list[Run]) -> list[str]:
     lines = [
-        "| run | min_ret | threshold gate opened (epoch) | mean CM bonus: first 10 / last 10 updates / all | return at 195 |",
+        "| run | min_ret | threshold gate opened (epoch) | mean CM bonus: first 10 / last 10 updates / all "
+        "| return at 195 |",
         "|---|---|---|---|---|",
     ]
     for run in sorted(runs, key=lambda r: (METHOD_ORDER.index(r.method), r.seed)):
@@ -235,7 +247,8 @@ def per_run_table(runs: list[Run]) -> list[str]:
         bonus = f"{np.mean(cm[:10]):.2f} / {np.mean(cm[-10:]):.2f} / {np.mean(cm):.2f}" if cm is not None else "–"
         gate = threshold_epoch(run)
         final = run.returns_at(np.array([FINAL_EPOCH]))[0]
-        lines.append(f"| {run.run_id} | {min_ret} | {'–' if not np.isfinite(gate) else int(gate)} | {bonus} | {fmt(final, np.nan)} |")
+        lines.append(f"| {run.run_id} | {min_ret} | {'–' if not np.isfinite(gate) else int(gate)} | {bonus} "
+                     f"| {fmt(final, np.nan)} |")
     return lines
 
 
@@ -256,8 +269,8 @@ def investigation_table(baselines: dict[str, list[Run]], root: Path) -> list[str
         return ["(No investigation records yet: `results/point_mass_investigation/` is empty.)"]
     lo, hi = PLATEAU_EPOCHS
     lines = [
-        f"| variant | from | method | seeds | mean return, epochs {lo}–{hi} | baseline, same seeds | baseline, all seeds "
-        "| first epoch ≥ 5 (median; never) | gate opened (median epoch) | mean CM bonus |",
+        f"| variant | from | method | seeds | mean return, epochs {lo}–{hi} | baseline, same seeds "
+        "| baseline, all seeds | first epoch ≥ 5 (median; never) | gate opened (median epoch) | mean CM bonus |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, runs in variants:
@@ -270,10 +283,12 @@ def investigation_table(baselines: dict[str, list[Run]], root: Path) -> list[str
             everyone = np.array([plateau_mean(r) for r in reference])
             firsts = np.array([r.first_epoch_reaching(RETURN_MARK) for r in group])
             reached = firsts[np.isfinite(firsts)]
-            first = f"{np.median(reached):.0f}; {int(np.sum(~np.isfinite(firsts)))}" if reached.size else f"–; {len(group)}"
+            first = (f"{np.median(reached):.0f}; {int(np.sum(~np.isfinite(firsts)))}" if reached.size
+                     else f"–; {len(group)}")
             gates = np.array([threshold_epoch(r) for r in group])
             gate = f"{np.nanmedian(gates):.0f}" if np.isfinite(gates).any() else "–"
-            bonus = [np.mean(r.metrics["cp_drl/causal_misalignment"]) for r in group if "cp_drl/causal_misalignment" in r.metrics]
+            bonus = [np.mean(r.metrics["cp_drl/causal_misalignment"]) for r in group
+                     if "cp_drl/causal_misalignment" in r.metrics]
             lines.append(
                 f"| {name} | {BASELINE_NAMES[baseline]} | {method} | {','.join(str(s) for s in sorted(seeds))} "
                 f"| {fmt(*t_interval(np.array([plateau_mean(r) for r in group])))} "
@@ -292,10 +307,11 @@ def prefix_check(default: list[Run], bootstrap_off: list[Run]) -> list[str]:
     pairs = [(r, full[(r.method, r.seed)]) for r in bootstrap_off if (r.method, r.seed) in full]
     if not pairs:
         return []
-    gaps = [np.max(np.abs(short.evaluations["return"] - long.returns_at(short.evaluations["epoch"]))) for short, long in pairs]
+    gaps = [np.max(np.abs(short.evaluations["return"] - long.returns_at(short.evaluations["epoch"])))
+            for short, long in pairs]
     return [
         f"Replay check: the {len(pairs)} `bootstrap_off` runs (100 epochs) against the first 100 epochs of the",
-        f"project-default runs of the same method and seed (200 epochs, other processes): largest",
+        "project-default runs of the same method and seed (200 epochs, other processes): largest",
         f"difference of an evaluation return {max(gaps):.3g}.",
     ]
 
@@ -314,14 +330,18 @@ def write_page(runs: list[Run], out: Path, bootstrap: list[Run], investigation: 
     section = [
         TITLE,
         "",
-        f"Generated by `python bench/reproduce_point_mass.py` at commit {current_commit()} from the {len(runs)} run records in",
-        "`results/point_mass/` (made by `cpdrl sweep configs/point_mass_paper.toml --methods cp_drl,currot --seeds 1-10`",
+        f"Generated by `python bench/reproduce_point_mass.py` at commit {current_commit()} from the {len(runs)} "
+        "run records in",
+        "`results/point_mass/` (made by `cpdrl sweep configs/point_mass_paper.toml --methods cp_drl,currot "
+        "--seeds 1-10`",
         "and `... --methods random,default --seeds 1-3`; each record names the commit that trained it), at the project",
         "defaults: PPO as the reference's SB3 1.3.0 ran it, with no bootstrap at the time limit (see the investigation",
         "below; the earlier default, SB3 2.x's bootstrap, is the second table and the dashed curves). The paper's",
-        "protocol: 200 epochs of 4096 steps, evaluation every 5 epochs on 100 fresh target contexts with the stochastic",
+        "protocol: 200 epochs of 4096 steps, evaluation every 5 epochs on 100 fresh target contexts with the "
+        "stochastic",
         "policy, mean discounted return (γ = 0.95); intervals are 95 % t-intervals over seeds.",
-        f"Machine: {machine.get('processor') or 'x86_64'}, 2 cores, Python {machine.get('python', '?')}; two runs side by side.",
+        f"Machine: {machine.get('processor') or 'x86_64'}, 2 cores, Python {machine.get('python', '?')}; "
+        "two runs side by side.",
         "",
         "## Summary",
         "",
@@ -340,13 +360,20 @@ def write_page(runs: list[Run], out: Path, bootstrap: list[Run], investigation: 
         "",
         "## Figures",
         "",
-        f"![evaluation return](figures/pm_returns.png)\n\n*(a) Evaluation return over epochs, mean and 95 % band over seeds. {caption('a')}.*",
+        "![evaluation return](figures/pm_returns.png)\n\n"
+        f"*(a) Evaluation return over epochs, mean and 95 % band over seeds. {caption('a')}.*",
         "",
-        f"![context distance](figures/pm_context_distance.png)\n\n*(b, c) Median distance of the dealt contexts to the target gate position (| |pos| − 3 |) and width (|w − 0.5|), per epoch, mean over seeds. {caption('b')}.*",
+        "![context distance](figures/pm_context_distance.png)\n\n"
+        "*(b, c) Median distance of the dealt contexts to the target gate position (| |pos| − 3 |) and width "
+        f"(|w − 0.5|), per epoch, mean over seeds. {caption('b')}.*",
         "",
-        f"![bonus](figures/pm_bonus.png)\n\n*(e) Left: CP-DRL's causal-misalignment bonus, the mean over each update's episodes; right: the mean over each update's episodes of what CURROT ranks and compares with its threshold δ, the return R (CURROT) or R + CM (CP-DRL). Per epoch, mean over seeds. {caption('e')}.*",
+        "![bonus](figures/pm_bonus.png)\n\n"
+        "*(e) Left: CP-DRL's causal-misalignment bonus, the mean over each update's episodes; right: the mean over "
+        "each update's episodes of what CURROT ranks and compares with its threshold δ, the return R (CURROT) or "
+        f"R + CM (CP-DRL). Per epoch, mean over seeds. {caption('e')}.*",
         "",
-        f"![particles](figures/pm_particles.png)\n\n*(d) The particle set of seed 1 at four updates, target gates marked. {caption('d')}.*",
+        "![particles](figures/pm_particles.png)\n\n"
+        f"*(d) The particle set of seed 1 at four updates, target gates marked. {caption('d')}.*",
         "",
         "## Per run",
         "",

@@ -16,13 +16,14 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.ticker import EngFormatter  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import EngFormatter  # noqa: E402
+from report_stats import Run, by_method, fmt, load_runs, t_interval, welch_test  # noqa: E402
+from results_page import STUMP_TRACKS as TITLE  # noqa: E402
+from results_page import write_section
 
 from cpdrl.config import load_job  # noqa: E402
 from cpdrl.records import current_commit  # noqa: E402
-from report_stats import Run, by_method, fmt, load_runs, t_interval, welch_test  # noqa: E402
-from results_page import STUMP_TRACKS as TITLE, write_section  # noqa: E402
 
 SETTINGS = ("trivial", "infeasible")
 PAPER_EPOCH_STEPS, PAPER_EPOCHS = 50_000, 40
@@ -123,7 +124,8 @@ def plot_curriculum(groups: dict[str, list[Run]], path: Path) -> None:
 
 def table(groups: dict[str, list[Run]]) -> list[str]:
     lines = [
-        "| method | seeds | final test return | final % mastered | best test return (epoch) | teacher updates per run | wall time per run |",
+        "| method | seeds | final test return | final % mastered | best test return (epoch) | teacher updates per run "
+        "| wall time per run |",
         "|---|---|---|---|---|---|---|",
     ]
     for method, runs in groups.items():
@@ -153,7 +155,8 @@ def comparisons(groups: dict[str, list[Run]]) -> list[str]:
         for first, second in PAIRS:
             if first not in groups or second not in groups:
                 continue
-            test = welch_test(np.array([metric(r) for r in groups[first]]), np.array([metric(r) for r in groups[second]]))
+            test = welch_test(np.array([metric(r) for r in groups[first]]),
+                              np.array([metric(r) for r in groups[second]]))
             if test is None:
                 lines.append(f"- {label}, {first} − {second}: too few seeds for a Welch test.")
                 continue
@@ -200,7 +203,8 @@ def section(figures: Path, commit: str) -> list[str]:
             "of that budget the numbers here say how the methods start, not where they end.",
             "",
             f"![evaluation](figures/{returns_png})\n\n*Test return and share of test tasks mastered over env "
-            f"steps: the mean over seeds, each seed as a thin line and their range shaded (the table gives 95 % t-intervals). {caption}.*",
+            "steps: the mean over seeds, each seed as a thin line and their range shaded (the table gives 95 % "
+            f"t-intervals). {caption}.*",
             "",
             f"![curriculum](figures/{curriculum_png})\n\n*The curriculum: median stump height and spacing of the "
             f"contexts dealt, per fifth of an epoch, mean over seeds. {caption}.*",

@@ -6,8 +6,8 @@ Each measurement is a fresh process with one torch thread, as a worker runs: the
 (batch 1000, 400/300 networks, one gradient step per 10 env steps, 10^4 random start steps) on
 contexts from the uniform initial distribution. Timed apart: the 10^4 random start steps, `--steps`
 learning steps after them, and `--eval-rounds` steps of the 100 test tasks played as an evaluation
-plays them (one batched deterministic prediction, then 100 env steps). First one process alone, then two at once (what a sweep runs on
-this 2-core machine). From the side-by-side rates follows the largest budget, in epochs of 5·10^4
+plays them (one batched deterministic prediction, then 100 env steps). First one process alone, then two at once
+(what a sweep runs on this 2-core machine). From the side-by-side rates follows the largest budget, in epochs of 5·10^4
 steps, at which two runs finish within `--margin` of the time given by `--minutes`, counting a
 worst-case evaluation (100 test tasks of 2000 steps) after every epoch: the margin (20 % by default)
 is for a slower machine on the day (the same sweep ran 1.5x slower in one session than in another)
@@ -23,7 +23,6 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-
 from teacher_cost import machine, write
 
 EPOCH_STEPS = 50_000
@@ -59,7 +58,8 @@ def measure(steps: int, eval_rounds: int, seed: int) -> dict[str, Any]:
     # batched deterministic prediction per step; an episode that ends starts again, so all 100 run.
     tasks = stump_tracks_test_set()
     envs = [gym.make(preset.env_id) for _ in tasks]
-    observations = np.stack([env.reset(seed=i, options={"context": c})[0] for i, (env, c) in enumerate(zip(envs, tasks))])
+    observations = np.stack([env.reset(seed=i, options={"context": c})[0]
+                             for i, (env, c) in enumerate(zip(envs, tasks))])
     began = time.perf_counter()
     for _ in range(eval_rounds):
         actions, _ = model.predict(observations, deterministic=True)
@@ -96,7 +96,8 @@ def budget(side_by_side: list[dict[str, Any]], minutes: float, margin: float) ->
     while run_s(epochs + 1) <= margin * minutes * 60:
         epochs += 1
     return {
-        "minutes": minutes, "margin": margin, "epoch_steps": EPOCH_STEPS, "epochs": epochs, "total_steps": epochs * EPOCH_STEPS,
+        "minutes": minutes, "margin": margin, "epoch_steps": EPOCH_STEPS, "epochs": epochs,
+        "total_steps": epochs * EPOCH_STEPS,
         "expected_run_minutes": run_s(epochs) / 60, "worst_case_evaluation_s": eval_worst_s,
         "rule": "slowest side-by-side run: random start + learning steps at its rate + (epochs + 1) "
                 "evaluations of 100 tasks x 2000 steps at its evaluation rate, within margin x minutes",
@@ -112,13 +113,14 @@ def main() -> None:
     args = parser.parse_args()
     where = machine()
     alone = in_processes(1, args.steps, args.eval_rounds)
-    print(f"alone: {alone[0]['learning_steps_per_s']:.0f} learning steps/s, {alone[0]['eval_steps_per_s']:.0f} eval steps/s")
+    print(f"alone: {alone[0]['learning_steps_per_s']:.0f} learning steps/s, "
+          f"{alone[0]['eval_steps_per_s']:.0f} eval steps/s")
     both = in_processes(2, args.steps, args.eval_rounds)
     rates = ", ".join(f"{r['learning_steps_per_s']:.0f}" for r in both)
     print(f"two side by side: {rates} learning steps/s")
     plan = budget(both, args.minutes, args.margin)
-    print(f"largest budget for two runs in {args.margin:.0%} of {args.minutes:.0f} min: {plan['epochs']} epochs of {EPOCH_STEPS} "
-          f"steps ({plan['total_steps']} steps, ~{plan['expected_run_minutes']:.0f} min per run)")
+    print(f"largest budget for two runs in {args.margin:.0%} of {args.minutes:.0f} min: {plan['epochs']} epochs "
+          f"of {EPOCH_STEPS} steps ({plan['total_steps']} steps, ~{plan['expected_run_minutes']:.0f} min per run)")
     where["loadavg_after"] = list(os.getloadavg())
     path = write("sac_speed.json", {"machine": where, "alone": alone, "side_by_side": both, "budget": plan})
     print(f"wrote {path}")

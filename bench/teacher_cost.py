@@ -15,9 +15,10 @@ import platform
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -49,7 +50,7 @@ def machine() -> dict[str, Any]:
     lscpu = _output("lscpu").splitlines()
     model = next((line.split(":", 1)[1].strip() for line in lscpu if line.startswith("Model name")), "")
     return {
-        "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "date_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "nproc": os.cpu_count(),
         "cpu_model": model,
         "affinity": sorted(os.sched_getaffinity(0)),
@@ -120,12 +121,12 @@ def episode_cost(preset: Preset, rounds: int, per_round: int, warmup: int) -> di
         for curriculum, name in ((cp_drl, "update_ms"), (currot, "currot_update_ms")):
             for episode in episodes:
                 version = curriculum.version
-                elapsed = seconds(lambda: curriculum.update(episode))
+                elapsed = seconds(lambda curriculum=curriculum, episode=episode: curriculum.update(episode))
                 if curriculum.version == version:
                     samples[name].append(elapsed)
                 else:
                     left_out += 1
-        samples["observe_ms"] += [seconds(lambda: ensembles.observe(episode)) for episode in episodes]
+        samples["observe_ms"] += [seconds(lambda episode=episode: ensembles.observe(episode)) for episode in episodes]
     return {
         "episode_steps": preset.max_episode_steps, "state_dim": preset.state_dim, "action_dim": preset.action_dim,
         "ensemble_size": preset.cp_drl.ensemble_size,
@@ -163,7 +164,8 @@ def currot_update_cost(preset: Preset, timed: int) -> dict[str, Any]:
     for _ in range(timed):
         contexts = np.stack([curriculum.sample() for _ in range(settings.n_update)])
         returns = synthetic_returns(contexts, rng)
-        update_s.append(seconds(lambda: curriculum.update_distribution(contexts, returns)))
+        update_s.append(seconds(lambda contexts=contexts, returns=returns:
+                                curriculum.update_distribution(contexts, returns)))
     # The performance model alone, on a query the size of the update's largest (n particles x 100
     # ball candidates), drawn around the particles.
     model = NadarayaWatson(
@@ -199,8 +201,8 @@ def batched_vs_loop(preset: Preset, rounds: int, per_round: int, warmup: int) ->
         loop.observe(episode, noise)
     batched_s, loop_s, ratios = [], [], []
     for _ in range(rounds):
-        b = [seconds(lambda: batched.observe(episode)) for episode in episodes]
-        lp = [seconds(lambda: loop.observe(episode, noise)) for episode in episodes]
+        b = [seconds(lambda episode=episode: batched.observe(episode)) for episode in episodes]
+        lp = [seconds(lambda episode=episode: loop.observe(episode, noise)) for episode in episodes]
         batched_s += b
         loop_s += lp
         ratios.append(float(np.median(lp) / np.median(b)))

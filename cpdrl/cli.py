@@ -141,11 +141,13 @@ def cmd_status(args: argparse.Namespace) -> int:
     finally:
         session.close()
     if not latest:
-        print(f"cpdrl status: no {args.preset + ' ' if args.preset else ''}run reported in namespace {args.namespace!r} within {args.seconds:.0f} s")
+        print(f"cpdrl status: no {args.preset + ' ' if args.preset else ''}run reported in namespace "
+              f"{args.namespace!r} within {args.seconds:.0f} s")
         return 1
     for run_id, st in sorted(latest.items()):
         print(f"{run_id:36s} epoch {st.epoch:4d}  episodes {st.episodes_applied:6d}  updates {st.updates:4d}  "
-              f"eval return {st.last_eval_return:6.2f}  W2 {st.w2_to_target:5.2f}  threshold {'open' if st.threshold_reached else 'closed'}")
+              f"eval return {st.last_eval_return:6.2f}  W2 {st.w2_to_target:5.2f}  "
+              f"threshold {'open' if st.threshold_reached else 'closed'}")
     return 0
 
 
@@ -203,7 +205,8 @@ def parser() -> argparse.ArgumentParser:
     teacher.add_argument("--connect", action="append", help="a router to connect to (with a client config)")
     teacher.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/zenoh/); multicast stays off")
     teacher.add_argument("--only", action="append", help="host only this run of the job (repeatable)")
-    teacher.add_argument("--resume", metavar="OUT_DIR", help="continue every run of the job in OUT_DIR from its checkpoint and episode log")
+    teacher.add_argument("--resume", metavar="OUT_DIR",
+                         help="continue every run of the job in OUT_DIR from its checkpoint and episode log")
     teacher.add_argument("--job-json", help=argparse.SUPPRESS)
     teacher.set_defaults(func=cmd_teacher)
 
@@ -219,14 +222,16 @@ def parser() -> argparse.ArgumentParser:
     worker.add_argument("--connect", action="append", help=f"teacher or router endpoint (default {DEFAULT_ENDPOINT})")
     worker.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/); multicast stays off")
     worker.add_argument("--out", default="runs/worker", help="where student checkpoints go")
-    worker.add_argument("--worker-id", help="default: <host>-<run id>, stable across restarts (a restarted worker finds its spool)")
+    worker.add_argument("--worker-id",
+                        help="default: <host>-<run id>, stable across restarts (a restarted worker finds its spool)")
     worker.add_argument("--lease-ms", type=int)
     worker.set_defaults(func=cmd_worker)
 
     status = sub.add_parser("status", help="the runs a teacher is serving, from its status messages")
     status.add_argument("--connect", action="append", help=f"teacher or router endpoint (default {DEFAULT_ENDPOINT})")
     status.add_argument("--namespace", default=DEFAULT_NAMESPACE)
-    status.add_argument("--preset", choices=sorted(PRESETS), help="read statuses as this preset's only (default: as any preset's)")
+    status.add_argument("--preset", choices=sorted(PRESETS),
+                        help="read statuses as this preset's only (default: as any preset's)")
     status.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/zenoh/)")
     status.add_argument("--seconds", type=float, default=3.0, help="how long to listen")
     status.set_defaults(func=cmd_status)

@@ -87,7 +87,7 @@ class JobConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "JobConfig":
+    def from_dict(cls, data: dict[str, Any]) -> JobConfig:
         known = {f.name for f in fields(cls)}
         unknown = set(data) - known
         if unknown:

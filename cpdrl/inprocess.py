@@ -6,8 +6,9 @@ service must match bit for bit, and the baseline of the overhead benchmark.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -52,11 +53,13 @@ def run_in_process(
         version = curriculum.version
         queue.append(dealer.apply(episode).context)
         record.episodes.append(
-            {"context": context.tolist(), "return": episode.performance(preset.currot.return_kind), "length": episode.length}
+            {"context": context.tolist(), "return": episode.performance(preset.currot.return_kind),
+             "length": episode.length}
         )
         if curriculum.version != version:
             record.updates.append(
-                {"episodes": dealer.applied, "state_hash": state_digest(curriculum.state_dict()), **curriculum.metrics()}
+                {"episodes": dealer.applied, "state_hash": state_digest(curriculum.state_dict()),
+                 **curriculum.metrics()}
             )
             if on_update is not None:
                 on_update(curriculum)
@@ -65,6 +68,7 @@ def run_in_process(
         returns = result.discounted_returns if preset.eval_return_kind == "discounted" else result.undiscounted_returns
         record.evaluations.append({"epoch": epoch, "env_steps": env_steps, "return": float(np.mean(returns))})
 
-    student = Student(preset, seed, recording(queue.popleft, on_episode, preset.gamma), on_evaluation, total_epochs=epochs)
+    student = Student(preset, seed, recording(queue.popleft, on_episode, preset.gamma), on_evaluation,
+                      total_epochs=epochs)
     student.train(epochs)
     return record, curriculum, student

@@ -87,7 +87,8 @@ class Launcher:
 
     def run(self) -> int:
         if self.skipped:
-            print(f"cpdrl: {len(self.skipped)} runs already recorded in {self.results}, skipped: {', '.join(self.skipped)}")
+            print(f"cpdrl: {len(self.skipped)} runs already recorded in {self.results}, "
+                  f"skipped: {', '.join(self.skipped)}")
         if not self.specs:
             return 0
         pending = deque(self.specs)
@@ -99,7 +100,8 @@ class Launcher:
         )
         limits = limits_for(get_preset(self.job.preset))
         next_progress = time.monotonic() + PROGRESS_EVERY_S
-        print(f"cpdrl: teacher on {self.endpoint}, {len(self.specs)} runs, {self.job.workers} side by side, out {self.out}")
+        print(f"cpdrl: teacher on {self.endpoint}, {len(self.specs)} runs, {self.job.workers} side by side, "
+              f"out {self.out}")
         interrupted = threading.Event()  # set by Ctrl-C / SIGTERM; checked before anything else
         previous = {sig: signal.signal(sig, lambda *_: interrupted.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:

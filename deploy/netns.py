@@ -9,7 +9,8 @@ even use the same addresses).
 
     from deploy.netns import Lab
     with Lab(["teacher", "worker1", "worker2"]) as lab:
-        teacher = lab.popen("teacher", ["python", "-m", "cpdrl", "teacher", "--listen", f"tcp/{lab.address('teacher')}:7447"])
+        teacher = lab.popen("teacher", ["python", "-m", "cpdrl", "teacher",
+                                        "--listen", f"tcp/{lab.address('teacher')}:7447"])
         with lab.partition("worker1", seconds=15): ...
 
 Needs root and iproute2. `python deploy/netns.py --cleanup` removes labs left by processes that died.
@@ -25,8 +26,9 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 PREFIX = "cpnh"  # every namespace this module makes starts with it: cpnh<pid>x<n>-<host>
 SWITCH = "switch"
@@ -102,7 +104,8 @@ class Lab:
     def __init__(self, hosts: Sequence[str], subnet: str = "10.77.0", first: int = 1) -> None:
         for name in hosts:
             if not _HOST_NAME.fullmatch(name) or name == SWITCH:
-                raise ValueError(f"host name {name!r}: 1-15 characters of [a-z0-9], starting with a letter, not {SWITCH!r}")
+                raise ValueError(f"host name {name!r}: 1-15 characters of [a-z0-9], starting with a letter, "
+                                 f"not {SWITCH!r}")
         if len(set(hosts)) != len(hosts):
             raise ValueError(f"host names must be unique: {list(hosts)}")
         self.tag = f"{PREFIX}{os.getpid()}x{next(_counter)}"
@@ -115,7 +118,7 @@ class Lab:
 
     # -- building ------------------------------------------------------------------------------
 
-    def __enter__(self) -> "Lab":
+    def __enter__(self) -> Lab:
         cleanup_stale()
         try:
             self._build()

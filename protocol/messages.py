@@ -8,8 +8,9 @@ s: state dim, a: action dim), free ones (T, n, m, p) must agree across the field
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 

@@ -5,8 +5,8 @@ learner settings of ALGORITHM.md 1.10 and 3.3. One registry, keyed by name (DESI
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 

@@ -37,7 +37,8 @@ class RunSpec:
         get_preset(self.preset)
         for name, value in (("seed", self.seed), ("epochs", self.epochs), ("window", self.window)):
             if type(value) is not int or value < (0 if name == "seed" else 1):
-                raise ValueError(f"run {self.run_id}: {name} must be a {'non-negative' if name == 'seed' else 'positive'} int, not {value!r}")
+                raise ValueError(f"run {self.run_id}: {name} must be a "
+                                 f"{'non-negative' if name == 'seed' else 'positive'} int, not {value!r}")
         for group, settings in (("ppo", PPOSettings), ("sac", SACSettings)):
             known = {f.name for f in fields(settings)} - {"trunk", "hidden"}
             for key in getattr(self, group):
@@ -45,7 +46,8 @@ class RunSpec:
                     raise ValueError(f"run {self.run_id}: {group}.{key} is not a setting; known: {sorted(known)}")
         for key in self.overrides:
             if key not in PRESET_OVERRIDABLE:
-                raise ValueError(f"run {self.run_id}: preset.{key} cannot be overridden; allowed: {sorted(PRESET_OVERRIDABLE)}")
+                raise ValueError(f"run {self.run_id}: preset.{key} cannot be overridden; "
+                                 f"allowed: {sorted(PRESET_OVERRIDABLE)}")
 
     def resolved_preset(self) -> Preset:
         """The preset with this run's learner and protocol overrides; a PPO epoch is one rollout."""
@@ -54,7 +56,8 @@ class RunSpec:
         overrides = dict(self.overrides)
         if base.learner == "ppo":
             if overrides.pop("epoch_steps", ppo.n_steps) != ppo.n_steps:
-                raise ValueError(f"run {self.run_id}: a PPO epoch is one rollout; set ppo.n_steps, not preset.epoch_steps")
+                raise ValueError(f"run {self.run_id}: a PPO epoch is one rollout; "
+                                 "set ppo.n_steps, not preset.epoch_steps")
             overrides["epoch_steps"] = ppo.n_steps
         return replace(base, ppo=ppo, sac=sac, **overrides)
 
@@ -66,7 +69,7 @@ class RunSpec:
         return flat
 
     @classmethod
-    def from_config(cls, config: dict[str, Any]) -> "RunSpec":
+    def from_config(cls, config: dict[str, Any]) -> RunSpec:
         """Inverse of to_config; a missing or unknown key is an error naming it."""
         groups: dict[str, dict[str, Primitive]] = {group: {} for group in GROUPS}
         top: dict[str, Any] = {}

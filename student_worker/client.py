@@ -17,8 +17,9 @@ forked Zenoh session hangs: use a DummyVecEnv, or spawn and create the wrapper i
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np

@@ -13,8 +13,9 @@ import logging
 import queue
 import socket
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -61,9 +62,11 @@ class TeacherConnection:
         }
         put = self.inbox.put
         self._handles = [
-            session.declare_subscriber(self.keys.contexts(self.worker_id), lambda s: put(("contexts", s.payload.to_bytes()))),
+            session.declare_subscriber(self.keys.contexts(self.worker_id),
+                                       lambda s: put(("contexts", s.payload.to_bytes()))),
             session.declare_subscriber(self.keys.acks(self.worker_id), lambda s: put(("ack", s.payload.to_bytes()))),
-            session.liveliness().declare_subscriber(self.keys.alive_teacher, lambda s: put(("teacher", s.kind)), history=True),
+            session.liveliness().declare_subscriber(self.keys.alive_teacher, lambda s: put(("teacher", s.kind)),
+                                                    history=True),
             session.declare_subscriber(self.keys.status, lambda s: put(("status", s.payload.to_bytes()))),
         ]
         self.token: Any = None  # declared by the first join, once no other process holds this worker id
@@ -187,7 +190,8 @@ class TeacherConnection:
     def _on_teacher(self, kind: zenoh.SampleKind) -> None:
         if kind == zenoh.SampleKind.DELETE:
             self.session.teacher_gone()
-            log.warning("the teacher is gone; keeping %d unacknowledged episodes until it returns", len(self.session.unacked))
+            log.warning("the teacher is gone; keeping %d unacknowledged episodes until it returns",
+                        len(self.session.unacked))
         elif self.session.teacher_back():
             log.warning("the teacher is back: joining again and resending %d episodes", len(self.session.unacked))
             self.join()

@@ -6,7 +6,8 @@ vector env auto-resets and asks for the next context.
 """
 from __future__ import annotations
 
-from typing import Any, Callable, SupportsFloat
+from collections.abc import Callable
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np

@@ -6,8 +6,8 @@ bit-for-bit unchanged; each env has its own seeded np_random, and numpy's global
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import gymnasium as gym
 import numpy as np

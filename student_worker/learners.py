@@ -8,7 +8,8 @@ SAC: SB3's twin-Q SAC without spinup's V network, the paper's table otherwise (p
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import gymnasium as gym
 import torch

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import queue
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -74,7 +75,8 @@ class ScriptedStudent:
                     key, lambda s, r=run_id, c=channel: self.inbox.put((r, c, s.payload.to_bytes()))
                 ))
             self._handles.append(session.liveliness().declare_token(keys.alive_worker(worker_id)))
-            self.publishers[run_id] = session.declare_publisher(keys.episodes, congestion_control=BLOCK, reliability=RELIABLE)
+            self.publishers[run_id] = session.declare_publisher(keys.episodes, congestion_control=BLOCK,
+                                                                reliability=RELIABLE)
         self.limit = 0  # episodes per run that serve() answers
 
     def join(self, timeout_s: float = 30.0) -> None:

@@ -16,8 +16,17 @@ import numpy as np
 from protocol.codec import ProtocolError
 from protocol.episode import Episode
 from protocol.messages import (
-    RETRYABLE_REFUSALS, Ack, ContextBatch, EpisodeMessage, EvaluationMessage, Hello, Status, Welcome, from_bytes,
-    limits_for, to_bytes,
+    RETRYABLE_REFUSALS,
+    Ack,
+    ContextBatch,
+    EpisodeMessage,
+    EvaluationMessage,
+    Hello,
+    Status,
+    Welcome,
+    from_bytes,
+    limits_for,
+    to_bytes,
 )
 from protocol.presets import get_preset
 
@@ -95,7 +104,8 @@ class StudentSession:
         if not welcome.accepted:
             if welcome.refusal in RETRYABLE_REFUSALS:
                 return None
-            raise WorkerRefused(welcome.refusal, f"teacher refused run {self.run_id} ({welcome.refusal}): {welcome.reason}")
+            raise WorkerRefused(welcome.refusal,
+                                f"teacher refused run {self.run_id} ({welcome.refusal}): {welcome.reason}")
         self.config = dict(welcome.config)
         self.signals = tuple(welcome.signals)
         self.seq = max(self.seq, welcome.last_acked_seq + 1)

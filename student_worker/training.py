@@ -5,8 +5,8 @@ to Zenoh): the learner cannot tell, which is what lets the two be compared bit f
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import gymnasium as gym
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -32,7 +32,8 @@ def _sac(env: VecEnv, preset: Preset, seed: int, total_steps: int) -> BaseAlgori
     # SAC collects train_freq steps at a time: any other epoch length would overrun each epoch
     if preset.epoch_steps % preset.sac.train_freq:
         raise ValueError(
-            f"preset {preset.name!r}: epoch_steps {preset.epoch_steps} is not a multiple of sac.train_freq {preset.sac.train_freq}"
+            f"preset {preset.name!r}: epoch_steps {preset.epoch_steps} is not a multiple of "
+            f"sac.train_freq {preset.sac.train_freq}"
         )
     return make_sac(env, preset.sac, seed, total_steps)
 

@@ -114,6 +114,6 @@ class ReferenceEnsembles:
         for name, models in self.members.items():
             for layer in dict(models[0].named_children()):
                 layers = [getattr(model, layer) for model in models]
-                stacked[f"{name}.{layer}.weight"] = torch.stack([value(l.weight).T for l in layers])
-                stacked[f"{name}.{layer}.bias"] = torch.stack([value(l.bias)[None] for l in layers])
+                stacked[f"{name}.{layer}.weight"] = torch.stack([value(linear.weight).T for linear in layers])
+                stacked[f"{name}.{layer}.bias"] = torch.stack([value(linear.bias)[None] for linear in layers])
         return stacked

@@ -19,7 +19,6 @@ from teacher_service.curricula import make_curriculum
 from teacher_service.dealer import ContextDealer, DealtContext
 from teacher_service.state_hash import state_digest
 
-
 PARTICLE_SNAPSHOT_EVERY = 10  # updates; about every 5 epochs in Point Mass, kilobytes per run
 
 
@@ -31,7 +30,8 @@ class Outcome:
     log_records: list[bytes] = field(default_factory=list)
     trace: list[dict[str, Any]] = field(default_factory=list)  # one row per applied episode
     updates: list[dict[str, Any]] = field(default_factory=list)  # one metrics row per distribution update
-    particles: list[dict[str, Any]] = field(default_factory=list)  # contexts in use, every PARTICLE_SNAPSHOT_EVERY updates
+    # contexts in use, every PARTICLE_SNAPSHOT_EVERY updates
+    particles: list[dict[str, Any]] = field(default_factory=list)
     evaluations: list[dict[str, Any]] = field(default_factory=list)  # rows for evaluations.csv
     updated: bool = False  # the distribution changed (checkpoint)
     acks: dict[str, list[int]] = field(default_factory=dict)  # worker -> seqs, sent once the above is durable
@@ -82,13 +82,15 @@ class RunSession:
             return Outcome(welcome=Welcome.refused(self.spec.run_id, refusal, reason))
 
         if preset != self.spec.preset:
-            return refuse("wrong_preset", f"run {self.spec.run_id} uses preset {self.spec.preset!r}, the worker has {preset!r}")
+            return refuse("wrong_preset",
+                          f"run {self.spec.run_id} uses preset {self.spec.preset!r}, the worker has {preset!r}")
         if self.worker not in (None, worker_id):
             return refuse("busy", f"run {self.spec.run_id} already has a live worker ({self.worker})")
         self.worker = worker_id
         self.counts["joins"] += 1
         self.next_seq.setdefault(worker_id, 0)
-        welcome = Welcome(self.spec.run_id, "", "", self.spec.to_config(), self.next_seq[worker_id] - 1, list(self.signals))
+        welcome = Welcome(self.spec.run_id, "", "", self.spec.to_config(), self.next_seq[worker_id] - 1,
+                          list(self.signals))
         return Outcome(welcome=welcome, contexts=sorted(self.outstanding.values(), key=lambda d: d.context_id))
 
     def worker_lost(self, worker_id: str) -> None:
@@ -181,7 +183,8 @@ class RunSession:
             "context_id": message.context_id,
             "distribution_version": message.distribution_version,
             **{name: float(v) for name, v in zip(names, message.context)},
-            "return": message.discounted_return if self.preset.currot.return_kind == "discounted" else message.undiscounted_return,
+            "return": (message.discounted_return if self.preset.currot.return_kind == "discounted"
+                       else message.undiscounted_return),
             "length": int(message.rewards.shape[0]),
             "success": bool(message.success),
         }

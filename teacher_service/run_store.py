@@ -12,8 +12,9 @@ import logging
 import os
 import shutil
 import struct
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import torch
 from torch.utils.tensorboard import SummaryWriter
@@ -154,7 +155,8 @@ class RunStore:
 
     def _open(self, resume: bool) -> None:
         if resume:
-            recorded = json.loads((self.dir / "config.json").read_text())["config_hash"] if (self.dir / "config.json").exists() else None
+            recorded = (json.loads((self.dir / "config.json").read_text())["config_hash"]
+                        if (self.dir / "config.json").exists() else None)
             if recorded != self.config_hash:
                 raise ValueError(
                     f"{self.dir}: its config hash is {recorded}, this run's is {self.config_hash}: "

@@ -16,7 +16,7 @@ def state_digest(state: Any) -> str:
     return h.hexdigest()
 
 
-def _feed(h: "hashlib._Hash", value: Any) -> None:
+def _feed(h: hashlib._Hash, value: Any) -> None:
     if isinstance(value, dict):
         h.update(b"{")
         for key in sorted(value, key=str):

@@ -8,8 +8,9 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 from cpdrl.config import JobConfig
 from protocol.zenoh_config import build_config, open_session
@@ -61,7 +62,8 @@ def teacher_process(
 SPAWNED: list[subprocess.Popen] = []  # workers started by a test; tests/conftest.py stops what is left
 
 
-def worker_process(job: JobConfig, run_id: str, endpoint: str, tmp_path: Path, lease_ms: int = 2000) -> subprocess.Popen:
+def worker_process(job: JobConfig, run_id: str, endpoint: str, tmp_path: Path,
+                   lease_ms: int = 2000) -> subprocess.Popen:
     log = open(tmp_path / f"worker-{run_id}.log", "a")
     process = subprocess.Popen(
         cpdrl_command("-v", "worker", "--run", run_id, "--preset", job.preset, "--namespace", job.namespace,

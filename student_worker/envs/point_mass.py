@@ -7,7 +7,8 @@ because a numpy sub-step loop is about 8x slower (STACK.md); friction is 0 in th
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np

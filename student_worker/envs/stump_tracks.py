@@ -7,7 +7,8 @@ part of the observation: the walker only perceives stumps through its lidar.
 """
 from __future__ import annotations
 
-from typing import Any, NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium.envs.box2d.bipedal_walker import (
@@ -98,7 +99,8 @@ class StumpTracksEnv(BipedalWalker):
         self.terrain = []
         for stump in self.stumps:
             left, right, top = stump.x, stump.x + stump.width, TERRAIN_HEIGHT + stump.height
-            self.fd_polygon.shape.vertices = [(left, TERRAIN_HEIGHT), (right, TERRAIN_HEIGHT), (right, top), (left, top)]
+            self.fd_polygon.shape.vertices = [(left, TERRAIN_HEIGHT), (right, TERRAIN_HEIGHT), (right, top),
+                                              (left, top)]
             self.terrain.append(self.world.CreateStaticBody(fixtures=self.fd_polygon))
         ground_end = max(track_end, self.stumps[-1].x + TERRAIN_STEP)
         self.fd_edge.shape.vertices = [(0.0, TERRAIN_HEIGHT), (ground_end, TERRAIN_HEIGHT)]

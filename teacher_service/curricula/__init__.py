@@ -4,7 +4,13 @@ Light on purpose: a job's methods and switches are checked without loading torch
 loads it); a curriculum's module is imported when one is built.
 """
 from teacher_service.curricula.base import (
-    CURRICULA, Curriculum, make_curriculum, offered_curricula, register, registered, resolve_switches,
+    CURRICULA,
+    Curriculum,
+    make_curriculum,
+    offered_curricula,
+    register,
+    registered,
+    resolve_switches,
 )
 from teacher_service.curricula.switches import CPDRLSwitches, CurrotSwitches, Switches
 

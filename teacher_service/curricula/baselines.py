@@ -1,7 +1,8 @@
 """The paper's lower baselines: `random` (uniform over the bounds) and `default` (the target only)."""
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 

@@ -119,7 +119,8 @@ class Currot(Curriculum):
             "curriculum/episodes": float(self.episodes),
             "curriculum/w2_to_target": w2_distance(in_use, target),
             "curriculum/threshold_reached": float(self.threshold_reached),
-            "curriculum/threshold_update": float("nan") if self.threshold_update is None else float(self.threshold_update),
+            "curriculum/threshold_update": (float("nan") if self.threshold_update is None
+                                            else float(self.threshold_update)),
             "curriculum/delta_reached": float(self.success_buffer.delta_reached),
             "curriculum/min_ret": float(self.success_buffer.min_ret),
             "curriculum/avg_predicted_performance": avg_perf,

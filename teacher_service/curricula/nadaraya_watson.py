@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 _NEAREST_FALLBACK = 10
 _CHUNK_ELEMENTS = 1 << 17  # a [rows, n_train] float64 block of 1 MiB, well inside a core's 2 MiB L2
 

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import difflib
 import math
+from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, fields
-from typing import Any, Iterator, Literal, Mapping, Self, get_args, get_origin, get_type_hints
+from typing import Any, Literal, Self, get_args, get_origin, get_type_hints
 
 from protocol.presets import CPDRLSettings, CurrotSettings, Preset
 
@@ -33,7 +34,8 @@ class Switches:
         for key in options:
             if key not in kinds:
                 raise ValueError(f"{where}.{key} is not a switch{_did_you_mean(key, kinds)}; {_listing(kinds)}")
-        switches = cls(**{**cls.defaults(preset), **{k: _checked(f"{where}.{k}", v, kinds[k]) for k, v in options.items()}})
+        switches = cls(**{**cls.defaults(preset),
+                          **{k: _checked(f"{where}.{k}", v, kinds[k]) for k, v in options.items()}})
         refused = next(switches.out_of_range(), None)
         if refused is not None:
             raise ValueError(f"{where}.{refused[0]} {refused[1]}")
@@ -141,7 +143,8 @@ class CPDRLSwitches(CurrotSwitches):
 
     def cp_drl_settings(self) -> CPDRLSettings:
         weights = {c: getattr(self, f"weight_{c}") for c in COMPONENTS}
-        return CPDRLSettings(weights, **{f.name: getattr(self, f.name) for f in fields(CPDRLSettings) if f.name != "weights"})
+        return CPDRLSettings(weights, **{f.name: getattr(self, f.name) for f in fields(CPDRLSettings)
+                                         if f.name != "weights"})
 
 
 def _checked(key: str, value: Any, kind: Any) -> Any:

@@ -21,7 +21,8 @@ PASSES = 50  # Adam steps per training episode: one per episode per pass, as the
 
 def random_policy_episodes(scale: float, n: int, seed: int) -> list:
     episodes: list = []
-    env = ContextualRecorder(gym.make(POINT_MASS.env_id), lambda: BASE, lambda c, e: episodes.append(e), POINT_MASS.gamma)
+    env = ContextualRecorder(gym.make(POINT_MASS.env_id), lambda: BASE, lambda c, e: episodes.append(e),
+                             POINT_MASS.gamma)
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     while len(episodes) < n:

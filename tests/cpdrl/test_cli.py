@@ -47,7 +47,8 @@ def test_a_misspelt_switch_stops_cpdrl_run_before_any_process_starts(tmp_path):
 
 @pytest.mark.parametrize("command", ["run", "sweep", "teacher"])
 def test_a_missing_job_file_is_one_line(tmp_path, command):
-    out = subprocess.run(cpdrl_command(command, str(tmp_path / "nope.toml")), capture_output=True, text=True, cwd=ROOT, timeout=60)
+    out = subprocess.run(cpdrl_command(command, str(tmp_path / "nope.toml")), capture_output=True, text=True, cwd=ROOT,
+                         timeout=60)
     assert out.returncode != 0
     assert out.stderr.splitlines() == [f"{tmp_path / 'nope.toml'}: No such file or directory"]
 

@@ -41,7 +41,8 @@ def test_bad_job_settings_name_the_field(data, message):
 
 
 def test_run_spec_round_trips_through_the_welcome_config():
-    spec = RunSpec("pm-cp_drl-s3", "point_mass", "cp_drl", 3, 7, window=1, curriculum={"n_update": 20, "alignment": "reference"},
+    spec = RunSpec("pm-cp_drl-s3", "point_mass", "cp_drl", 3, 7, window=1,
+                   curriculum={"n_update": 20, "alignment": "reference"},
                    ppo={"n_steps": 512}, overrides={"eval_episodes": 10})
     assert RunSpec.from_config(spec.to_config()) == spec
     preset = spec.resolved_preset()
@@ -53,7 +54,8 @@ def test_run_spec_round_trips_through_the_welcome_config():
     [
         ({"run_id": "x", "preset": "point_mass", "method": "cp_drl", "seed": 1}, "epochs"),
         ({"run_id": "x", "preset": "point_mass", "method": "cp_drl", "seed": 1, "epochs": 1, "color": "red"}, "color"),
-        ({"run_id": "x", "preset": "point_mass", "method": "cp_drl", "seed": 1, "epochs": 1, "ppo.n_stepz": 3}, "n_stepz"),
+        ({"run_id": "x", "preset": "point_mass", "method": "cp_drl", "seed": 1, "epochs": 1, "ppo.n_stepz": 3},
+         "n_stepz"),
         ({"run_id": "x/y", "preset": "point_mass", "method": "cp_drl", "seed": 1, "epochs": 1}, "run_id"),
         ({"run_id": "x", "preset": "moon", "method": "cp_drl", "seed": 1, "epochs": 1}, "moon"),
     ],
@@ -64,7 +66,8 @@ def test_bad_run_configs_are_refused_by_name(config, message):
 
 
 def test_sac_presets_keep_their_epoch_and_take_sac_overrides():
-    spec = RunSpec("st-1", "stump_tracks_trivial", "cp_drl", 1, 2, sac={"learning_starts": 100}, overrides={"epoch_steps": 500})
+    spec = RunSpec("st-1", "stump_tracks_trivial", "cp_drl", 1, 2, sac={"learning_starts": 100},
+                   overrides={"epoch_steps": 500})
     preset = spec.resolved_preset()
     assert preset.epoch_steps == 500 and preset.sac.learning_starts == 100 and preset.learner == "sac"
     assert RunSpec("st-2", "stump_tracks_trivial", "cp_drl", 1, 2).resolved_preset().epoch_steps == 50_000
@@ -103,7 +106,8 @@ def test_an_unknown_switch_is_named_with_the_valid_ones():
     message = refusal({"alignment": "reference"}, method="currot")
     assert "curriculum.currot.alignment is not a switch" in message and "n_update" in message
     assert "weight_state" not in message  # CP-DRL's, not CURROT's
-    assert "curriculum.random.n_update is not a switch; this curriculum has no switches" in refusal({"n_update": 3}, "random")
+    assert ("curriculum.random.n_update is not a switch; this curriculum has no switches"
+            in refusal({"n_update": 3}, "random"))
 
 
 @pytest.mark.parametrize(
@@ -144,7 +148,8 @@ def test_a_switch_out_of_range_is_named_with_its_range(key, value, expected):
 def test_the_range_of_a_switch_is_the_presets():
     """n_update must stay below n_particles: the preset's (Point Mass 100, Stump Tracks 500) or the job's."""
     assert "below n_particles (100)" in refusal({"n_update": 150}, method="currot")
-    JobConfig.from_dict({"preset": "stump_tracks_trivial", "methods": ["currot"], "curriculum": {"currot": {"n_update": 150}}})
+    JobConfig.from_dict({"preset": "stump_tracks_trivial", "methods": ["currot"],
+                         "curriculum": {"currot": {"n_update": 150}}})
     assert "below n_particles (30)" in refusal({"n_particles": 30}, method="currot")  # the preset's n_update is 40
 
 
@@ -155,7 +160,8 @@ def test_switches_resolve_to_the_presets_settings_and_an_int_is_a_fine_float():
     for preset in PRESETS.values():
         switches = resolve_switches("cp_drl", preset, {})
         assert switches.currot_settings() == preset.currot and switches.cp_drl_settings() == preset.cp_drl
-    switches = resolve_switches("cp_drl", PRESETS["point_mass"], {"delta": 4, "weight_state": 1, "alignment": "reference"})
+    switches = resolve_switches("cp_drl", PRESETS["point_mass"],
+                                {"delta": 4, "weight_state": 1, "alignment": "reference"})
     assert switches.delta == 4.0 and type(switches.delta) is float
     assert switches.cp_drl_settings().weights == {"state": 1.0, "action": 0.0, "transition": 10.0, "reward": 0.0}
     job = JobConfig.from_dict({"curriculum": {"cp_drl": {"delta": 4}}})
@@ -180,7 +186,8 @@ def test_the_test_only_curriculum_is_never_offered_nor_accepted_in_a_users_job()
 
     assert offered_curricula() == ["cp_drl", "currot", "default", "random"]
     assert JobConfig.from_dict({"methods": ["sequence"]}).methods == ["sequence"]  # tests build such jobs
-    with pytest.raises(SystemExit, match=r"methods: unknown curriculum 'sequence'; known: cp_drl, currot, default, random$"):
+    with pytest.raises(SystemExit,
+                       match=r"methods: unknown curriculum 'sequence'; known: cp_drl, currot, default, random$"):
         load_job(None, {"methods": ["sequence"]})
     with pytest.raises(ValueError) as error:
         JobConfig.from_dict({"methods": ["curriculum_of_doom"]})

@@ -9,9 +9,9 @@ import pytest
 
 import student_worker.client as client
 import student_worker.envs  # noqa: F401  (registers the environments)
+from protocol.keys import RunKeys
 from student_worker.client import TeacherContexts, preset_of
 from student_worker.session import WorkerRefused
-from protocol.keys import RunKeys
 from tests.service_helpers import client_session, free_endpoint, read_log_records, teacher_process, tiny_job
 
 pytestmark = pytest.mark.slow

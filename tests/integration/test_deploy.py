@@ -24,7 +24,8 @@ def test_teacher_and_worker_through_a_router(tmp_path):
     endpoint = free_endpoint()
     router = subprocess.Popen(cpdrl_command("router", "--listen", endpoint))
     try:
-        job = tiny_job(tmp_path, methods=["sequence"], network={"config_file": str(DEPLOY / "teacher-via-router.json5"), "connect": [endpoint]})
+        job = tiny_job(tmp_path, methods=["sequence"],
+                       network={"config_file": str(DEPLOY / "teacher-via-router.json5"), "connect": [endpoint]})
         with teacher_process(job, None, tmp_path), client_session(endpoint) as session:
             run_id = job.runs()[0].run_id
             student = ScriptedStudent(session, job.namespace, [run_id], job.preset, "via-router")

@@ -47,7 +47,8 @@ def mutations(template: dict, rng: random.Random, nprng: np.random.Generator):
 
 
 def answered(counts: dict) -> int:
-    return sum(v for k, v in counts.items() if k.startswith("rejected_")) + counts.get("join_refused", 0) + counts.get("joins", 0)
+    return (sum(v for k, v in counts.items() if k.startswith("rejected_")) + counts.get("join_refused", 0)
+            + counts.get("joins", 0))
 
 
 def test_ten_thousand_hostile_messages(tmp_path):
@@ -58,7 +59,8 @@ def test_ten_thousand_hostile_messages(tmp_path):
     rng, nprng = random.Random(1), np.random.default_rng(1)
     templates = {
         "episodes": valid_episode(run_id),
-        "eval": decode(to_bytes(EvaluationMessage(run_id, "intruder", 0, 0, np.zeros(3), np.zeros(3), np.zeros(3, bool))), 10**6),
+        "eval": decode(to_bytes(EvaluationMessage(run_id, "intruder", 0, 0, np.zeros(3), np.zeros(3),
+                                                  np.zeros(3, bool))), 10**6),
         "hello": decode(to_bytes(Hello("intruder", run_id, "point_mass")), 10**6),
     }
     streams = {channel: mutations(t, rng, nprng) for channel, t in templates.items()}
@@ -68,7 +70,8 @@ def test_ten_thousand_hostile_messages(tmp_path):
         before = from_bytes(statuses.get(timeout=20), "status", LIMITS)
         sent = {"episodes": 0, "eval": 0, "hello": 0, "tokens": 0}
         block = zenoh.CongestionControl.BLOCK  # DROP would lose part of the burst before the teacher sees it
-        publishers = {c: session.declare_publisher(getattr(keys, c), congestion_control=block) for c in ("episodes", "eval")}
+        publishers = {c: session.declare_publisher(getattr(keys, c), congestion_control=block)
+                      for c in ("episodes", "eval")}
         for i in range(MESSAGES):
             channel = ("episodes", "episodes", "eval", "hello", "tokens")[i % 5] if i % 50 else "tokens"
             if channel == "hello":

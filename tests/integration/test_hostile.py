@@ -21,7 +21,8 @@ def valid_episode(run_id: str, t: int = 5) -> dict:
     episode = one_step_episode(np.array([0.0, 4.0]), 4, 2)
     message = EpisodeMessage.from_episode(run_id, "intruder", 0, 0, 0, episode)
     message.states, message.next_states = rng.standard_normal((t, 4)), rng.standard_normal((t, 4))
-    message.actions, message.rewards, message.dones = rng.standard_normal((t, 2)), rng.standard_normal(t), np.zeros(t, bool)
+    message.actions, message.rewards, message.dones = (rng.standard_normal((t, 2)), rng.standard_normal(t),
+                                                       np.zeros(t, bool))
     return decode(to_bytes(message), 10**6)
 
 
@@ -31,7 +32,8 @@ def mutated(base: dict, **changes) -> bytes:
 
 def hostile_payloads(run_id: str) -> dict[str, list[bytes]]:
     episode = valid_episode(run_id)
-    evaluation = decode(to_bytes(EvaluationMessage(run_id, "intruder", 0, 0, np.zeros(3), np.zeros(3), np.zeros(3, bool))), 10**6)
+    evaluation = decode(to_bytes(EvaluationMessage(run_id, "intruder", 0, 0, np.zeros(3), np.zeros(3),
+                                                   np.zeros(3, bool))), 10**6)
     hello = decode(to_bytes(Hello("intruder", run_id, "point_mass")), 10**6)
     common = [b"", b"\x00garbage\xff" * 7, np.random.default_rng(1).bytes(3000), b"\x81\xa4kind"]
     return {
@@ -55,7 +57,8 @@ def hostile_payloads(run_id: str) -> dict[str, list[bytes]]:
             mutated(evaluation, discounted_returns=np.array([np.inf, 0, 0])),
             mutated(evaluation, successes=np.zeros(2, bool)),
         ],
-        "hello": common + [mutated(hello, version=9), mutated(hello, preset="stump_tracks_nope"), mutated(hello, run_id="x" * 300)],
+        "hello": common + [mutated(hello, version=9), mutated(hello, preset="stump_tracks_nope"),
+                           mutated(hello, run_id="x" * 300)],
     }
 
 

@@ -46,7 +46,8 @@ def teacher_in(lab: netns.Lab, job: JobConfig, tmp_path: Path, config: Path, end
     return lab.popen("teacher", command, cwd=REPO, stdout=open(tmp_path / "teacher.log", "a"), stderr=subprocess.STDOUT)
 
 
-def worker_in(lab: netns.Lab, host: str, job: JobConfig, run_id: str, tmp_path: Path, endpoint: str) -> subprocess.Popen:
+def worker_in(lab: netns.Lab, host: str, job: JobConfig, run_id: str, tmp_path: Path,
+              endpoint: str) -> subprocess.Popen:
     """A real learning worker on `host`, the shipped worker.json5 with the teacher's address given."""
     command = cpdrl_command("-v", "worker", "--run", run_id, "--preset", job.preset, "--namespace", job.namespace,
                             "--zenoh-config", str(DEPLOY / "worker.json5"), "--connect", endpoint,
@@ -110,15 +111,20 @@ def test_lab_hosts_reach_each_other_and_nothing_else(lab):
     for host in WORKER_HOSTS:
         routes = lab.run(host, ["ip", "route"]).stdout
         assert "default" not in routes and routes.count("\n") == 1, routes
-    probe = "import socket,sys; s=socket.socket(); s.settimeout(2); print(s.connect_ex((sys.argv[1], int(sys.argv[2]))))"
-    listener = lab.popen("teacher", [sys.executable, "-c", f"import socket; s=socket.socket(); s.bind(('{teacher}', {PORT})); s.listen(); s.accept()"])
+    probe = ("import socket,sys; s=socket.socket(); s.settimeout(2); "
+             "print(s.connect_ex((sys.argv[1], int(sys.argv[2]))))")
+    listener = lab.popen("teacher", [sys.executable, "-c",
+                                     f"import socket; s=socket.socket(); s.bind(('{teacher}', {PORT})); "
+                                     "s.listen(); s.accept()"])
     try:
         time.sleep(0.3)
         assert lab.run("worker1", [sys.executable, "-c", probe, teacher, str(PORT)]).stdout.strip() == "0"
-        assert lab.run("worker2", [sys.executable, "-c", probe, "127.0.0.1", str(PORT)]).stdout.strip() != "0"  # its own loopback
+        # worker2's own loopback
+        assert lab.run("worker2", [sys.executable, "-c", probe, "127.0.0.1", str(PORT)]).stdout.strip() != "0"
     finally:
         stop(listener, timeout=1)
-    unreachable = lab.run("worker1", [sys.executable, "-c", "import socket; socket.create_connection(('192.0.2.1', 9), 1)"])
+    unreachable = lab.run("worker1", [sys.executable, "-c",
+                                      "import socket; socket.create_connection(('192.0.2.1', 9), 1)"])
     assert "Network is unreachable" in unreachable.stderr
 
 
@@ -128,7 +134,8 @@ def test_a_worker_on_each_host_finishes_its_run(lab, tmp_path):
     runs = [spec.run_id for spec in job.runs()]
     teacher = teacher_in(lab, job, tmp_path, DEPLOY / "teacher.json5", endpoint)
     try:
-        workers = {host: worker_in(lab, host, job, run_id, tmp_path, endpoint) for host, run_id in zip(WORKER_HOSTS, runs)}
+        workers = {host: worker_in(lab, host, job, run_id, tmp_path, endpoint)
+                   for host, run_id in zip(WORKER_HOSTS, runs)}
         wait_all(workers, tmp_path, timeout=300)
         assert teacher.poll() is None, (tmp_path / "teacher.log").read_text()[-3000:]
     finally:
@@ -154,11 +161,14 @@ def test_a_partitioned_worker_host_resumes_and_loses_nothing(lab, tmp_path):
         before = {"cut": trace_rows(cut_dir), "other": trace_rows(other_dir)}
         cut_at = time.time()
         with lab.partition("worker1", seconds=15):
-            wait_until(lambda: "worker worker1 gone" in teacher_log.read_text(), timeout=10, what="the teacher to notice the cut")
-            wait_until(lambda: "the teacher is gone" in cut_log.read_text(), timeout=10, what="worker1 to notice the cut")
+            wait_until(lambda: "worker worker1 gone" in teacher_log.read_text(), timeout=10,
+                       what="the teacher to notice the cut")
+            wait_until(lambda: "the teacher is gone" in cut_log.read_text(), timeout=10,
+                       what="worker1 to notice the cut")
         restored_at = time.time()
         during = {"cut": trace_rows(cut_dir), "other": trace_rows(other_dir)}
-        wait_until(lambda: "the teacher is back" in cut_log.read_text(), timeout=60, what="worker1 to see the teacher again")
+        wait_until(lambda: "the teacher is back" in cut_log.read_text(), timeout=60,
+                   what="worker1 to see the teacher again")
         wait_all(workers, tmp_path, timeout=300)
         assert teacher.poll() is None, teacher_log.read_text()[-3000:]
     finally:

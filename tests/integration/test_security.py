@@ -18,9 +18,10 @@ import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -81,10 +82,12 @@ def probe() -> None:
         return
     report["opened"] = True
     heard: list[str] = []
-    listeners = [session.declare_subscriber(key, lambda s: heard.append(str(s.key_expr))) for key in request.get("listen", [])]
+    listeners = [session.declare_subscriber(key, lambda s: heard.append(str(s.key_expr)))
+                 for key in request.get("listen", [])]
     try:
         for run_id in request.get("join", []):
-            student = ScriptedStudent(session, request["namespace"], [run_id], PRESET, request.get("worker_id", "probe"))
+            student = ScriptedStudent(session, request["namespace"], [run_id], PRESET,
+                                      request.get("worker_id", "probe"))
             try:
                 student.join(timeout_s=request.get("join_timeout_s", 6.0))
                 report["welcomed"][run_id] = True
@@ -128,7 +131,8 @@ def _forge(session: Any, keys: Any, forge: dict[str, Any]) -> None:
                 next_states=np.zeros((1, preset.state_dim), np.float32), dones=np.ones(1, bool),
                 discounted_return=FORGED_REWARD, undiscounted_return=FORGED_REWARD, success=True,
             )
-            message = EpisodeMessage.from_episode(keys.run_id, forge["worker_id"], forge["first_seq"] + offset, context_id, 0, episode)
+            message = EpisodeMessage.from_episode(keys.run_id, forge["worker_id"], forge["first_seq"] + offset,
+                                                  context_id, 0, episode)
             publisher.put(to_bytes(message))
             session.put(keys.episodes, to_bytes(message))
         time.sleep(0.3)
@@ -258,14 +262,18 @@ def test_recipes_build_with_multicast_off(recipe, tmp_path):
 
 def test_make_certs_writes_private_keys_owner_only(tmp_path):
     certs = make_certs(tmp_path / "certs", "IP:10.77.0.1,DNS:teacher.lab", "worker-1")
-    assert sorted(p.name for p in certs.iterdir()) == ["ca.crt", "ca.key", "teacher.crt", "teacher.key", "worker-1.crt", "worker-1.key"]
+    assert sorted(p.name for p in certs.iterdir()) == ["ca.crt", "ca.key", "teacher.crt", "teacher.key",
+                                                       "worker-1.crt", "worker-1.key"]
     for key in certs.glob("*.key"):
         assert key.stat().st_mode & 0o077 == 0, key
-    text = subprocess.run(["openssl", "x509", "-in", str(certs / "teacher.crt"), "-noout", "-text"], capture_output=True, text=True).stdout
+    text = subprocess.run(["openssl", "x509", "-in", str(certs / "teacher.crt"), "-noout", "-text"],
+                          capture_output=True, text=True).stdout
     assert "IP Address:10.77.0.1" in text and "DNS:teacher.lab" in text
-    verify = subprocess.run(["openssl", "verify", "-CAfile", str(certs / "ca.crt"), str(certs / "worker-1.crt")], capture_output=True, text=True)
+    verify = subprocess.run(["openssl", "verify", "-CAfile", str(certs / "ca.crt"), str(certs / "worker-1.crt")],
+                            capture_output=True, text=True)
     assert verify.returncode == 0, verify.stderr
-    bad = subprocess.run(["bash", str(DEPLOY / "make_certs.sh"), str(tmp_path / "x"), "IP:10.77.0.1", "a/b"], capture_output=True)
+    bad = subprocess.run(["bash", str(DEPLOY / "make_certs.sh"), str(tmp_path / "x"), "IP:10.77.0.1", "a/b"],
+                         capture_output=True)
     assert bad.returncode == 2
 
 
@@ -277,16 +285,19 @@ def test_no_valid_certificate_no_connection(acl_teacher, pki):
     # enable_mtls still true and no certificate a client fails on its own, which would prove nothing.)
     with_cert = worker_config(t, pki["good"], "worker-1").read_text().replace("enable_mtls: true", "enable_mtls: false")
     no_cert = t.out / "no-cert.json5"
-    no_cert.write_text("\n".join(line for line in with_cert.splitlines() if "connect_private_key" not in line and "connect_certificate" not in line))
+    no_cert.write_text("\n".join(line for line in with_cert.splitlines()
+                                 if "connect_private_key" not in line and "connect_certificate" not in line))
     rogue = worker_config(t, pki["rogue"], "worker-1")  # an authorised name, signed by another CA
     distrusting = fill("worker-tls.json5", t.out / "distrusting.json5", CERT_DIR=str(pki["good"]), WORKER_CN="worker-1",
-                       TEACHER_HOST=t.lab.address("teacher")).read_text().replace(f"{pki['good']}/ca.crt", f"{pki['rogue']}/ca.crt")
+                       TEACHER_HOST=t.lab.address("teacher")).read_text().replace(f"{pki['good']}/ca.crt",
+                                                                                   f"{pki['rogue']}/ca.crt")
     (t.out / "distrusting.json5").write_text(distrusting)  # a worker that does not trust this teacher
     attempts = {
         "no client certificate": t.start("worker2", no_cert, join=[t.runs[0]]),
         "certificate from another CA": t.start("worker2", rogue, join=[t.runs[0]]),
         "teacher not trusted": t.start("worker1", t.out / "distrusting.json5", join=[t.runs[0]]),
-        "plain tcp to the TLS port": t.start("worker1", RECIPES / "worker.json5", endpoint=t.endpoint.replace("tls/", "tcp/"), join=[t.runs[0]]),
+        "plain tcp to the TLS port": t.start("worker1", RECIPES / "worker.json5",
+                                             endpoint=t.endpoint.replace("tls/", "tcp/"), join=[t.runs[0]]),
     }
     for what, process in attempts.items():
         report = Teacher.finish(process)
@@ -302,7 +313,8 @@ def test_authorised_workers_serve_their_own_run_and_hear_nothing_of_the_other(ac
     other_keys = [f"cpdrl/{t.namespace}/{run_2}/**", f"cpdrl/{t.namespace}/**"]  # own puts echo locally: filtered below
     first = t.start("worker1", worker_config(t, pki["good"], "worker-1"), worker_id="w1-serve",
                     join=[run_1, run_2], episodes=30, join_timeout_s=5.0, listen=other_keys, linger_s=3.0)
-    second = t.start("worker2", worker_config(t, pki["good"], "worker-2"), worker_id="w2-serve", join=[run_2], episodes=30)
+    second = t.start("worker2", worker_config(t, pki["good"], "worker-2"), worker_id="w2-serve", join=[run_2],
+                     episodes=30)
     one, two = Teacher.finish(first), Teacher.finish(second)
     assert one["welcomed"] == {run_1: True, run_2: False} and one["acked"][run_1] == 30, one
     assert two["welcomed"] == {run_2: True} and two["acked"][run_2] == 30, two
@@ -321,7 +333,8 @@ def test_a_certified_stranger_cannot_join_or_publish_into_a_run(acl_teacher, pki
     that worker, never reach the teacher."""
     t = acl_teacher
     run_1 = t.runs[0]
-    victim = Teacher.finish(t.start("worker1", worker_config(t, pki["good"], "worker-1"), worker_id="victim", join=[run_1], episodes=5))
+    victim = Teacher.finish(t.start("worker1", worker_config(t, pki["good"], "worker-1"), worker_id="victim",
+                                    join=[run_1], episodes=5))
     assert victim["acked"][run_1] == 5
     records = t.records(run_1)
     mine = [r for r in records if r.worker_id == "victim"]
@@ -351,7 +364,8 @@ def test_only_the_operator_certificate_reads_the_status_of_every_run(acl_teacher
         return t.lab.run("worker2", command, cwd=REPO, timeout=60)
 
     operator, stranger = status("operator"), status("intruder")
-    assert operator.returncode == 0 and all(run_id in operator.stdout for run_id in t.runs), operator.stdout + operator.stderr
+    assert (operator.returncode == 0
+            and all(run_id in operator.stdout for run_id in t.runs)), operator.stdout + operator.stderr
     assert stranger.returncode == 1 and "no run reported" in stranger.stdout, stranger.stdout + stranger.stderr
 
 
@@ -367,11 +381,14 @@ def test_mtls_without_acl_admits_any_certificate_from_the_ca(lab, pki, tmp_path)
     t = start_teacher(lab, tmp_path, namespace, config, f"tls/{lab.address('teacher')}:7448")
     try:
         run_1, run_2 = t.runs
-        victim = Teacher.finish(t.start("worker1", worker_config(t, pki["good"], "worker-1"), worker_id="victim", join=[run_1], episodes=5))
+        victim = Teacher.finish(t.start("worker1", worker_config(t, pki["good"], "worker-1"), worker_id="victim",
+                                        join=[run_1], episodes=5))
         assert victim["acked"][run_1] == 5
-        forge = {"run_id": run_1, "worker_id": "victim", "first_seq": 5, "context_ids": [5, 6]}  # W = 2: 5 and 6 are dealt
+        # W = 2: 5 and 6 are dealt
+        forge = {"run_id": run_1, "worker_id": "victim", "first_seq": 5, "context_ids": [5, 6]}
         stranger = Teacher.finish(t.start("worker2", worker_config(t, pki["good"], "intruder"), worker_id="intruder",
-                                          join=[run_2], episodes=3, forge=forge, listen=snoop_keys(namespace, run_1), linger_s=2.0))
+                                          join=[run_2], episodes=3, forge=forge, listen=snoop_keys(namespace, run_1),
+                                          linger_s=2.0))
         time.sleep(1.0)
         assert stranger["welcomed"] == {run_2: True} and stranger["acked"][run_2] == 3
         assert f"cpdrl/{namespace}/{run_1}/status" in stranger["heard"], stranger["heard"]
@@ -407,7 +424,8 @@ def test_user_password_keeps_out_wrong_credentials(lab, tmp_path):
         for what, process in attempts.items():
             report = Teacher.finish(process)
             assert report["opened"] is False, (what, report)
-        good = Teacher.finish(t.start("worker1", worker("worker-1", "correct-horse"), worker_id="pw-1", join=[run_1], episodes=10))
+        good = Teacher.finish(t.start("worker1", worker("worker-1", "correct-horse"), worker_id="pw-1", join=[run_1],
+                                      episodes=10))
         assert good["welcomed"] == {run_1: True} and good["acked"][run_1] == 10
         assert [(r.worker_id, r.seq) for r in t.records(run_1)] == [("pw-1", seq) for seq in range(10)]
     finally:

@@ -10,14 +10,21 @@ from protocol.presets import POINT_MASS
 from student_worker.scripted import ScriptedStudent
 from teacher_service.curricula.baselines import Sequence
 from tests.service_helpers import (
-    client_session, free_endpoint, read_log_records, teacher_process, tiny_job, wait_until, worker_process,
+    client_session,
+    free_endpoint,
+    read_log_records,
+    teacher_process,
+    tiny_job,
+    wait_until,
+    worker_process,
 )
 
 pytestmark = pytest.mark.slow
 
 
 def test_two_workers_each_apply_every_episode_once(tmp_path):
-    job = tiny_job(tmp_path, methods=["cp_drl", "currot"], curriculum={"cp_drl": {"n_update": 10}, "currot": {"n_update": 10}})
+    job = tiny_job(tmp_path, methods=["cp_drl", "currot"],
+                   curriculum={"cp_drl": {"n_update": 10}, "currot": {"n_update": 10}})
     endpoint = free_endpoint()
     with teacher_process(job, endpoint, tmp_path):
         workers = {spec.run_id: worker_process(job, spec.run_id, endpoint, tmp_path) for spec in job.runs()}
@@ -77,13 +84,15 @@ def test_a_killed_worker_is_noticed_and_its_contexts_taken_back(tmp_path):
     run_dir = tmp_path / "runs" / spec.run_id
     with teacher_process(job, endpoint, tmp_path) as teacher:
         first = worker_process(job, spec.run_id, endpoint, tmp_path)
-        wait_until(lambda: (run_dir / "trace.csv").exists() and len((run_dir / "trace.csv").read_text().splitlines()) > 15,
+        wait_until(lambda: (run_dir / "trace.csv").exists()
+                   and len((run_dir / "trace.csv").read_text().splitlines()) > 15,
                    timeout=120, what="the first worker's episodes")
         first.send_signal(signal.SIGKILL)
         first.wait()
         killed_at = time.monotonic()
         log = tmp_path / "teacher.log"
-        wait_until(lambda: "gone; its contexts are taken back" in log.read_text(), timeout=10, what="the teacher to notice")
+        wait_until(lambda: "gone; its contexts are taken back" in log.read_text(), timeout=10,
+                   what="the teacher to notice")
         assert time.monotonic() - killed_at < 5
         second = worker_process(job, spec.run_id, endpoint, tmp_path)
         assert second.wait(timeout=240) == 0, (tmp_path / f"worker-{spec.run_id}.log").read_text()[-3000:]
@@ -104,7 +113,8 @@ def test_cpdrl_status_lists_the_runs_a_teacher_serves(tmp_path):
     job = tiny_job(tmp_path, methods=["currot", "random"])
     endpoint = free_endpoint()
     with teacher_process(job, endpoint, tmp_path):
-        out = subprocess.run(cpdrl_command("status", "--connect", endpoint, "--namespace", job.namespace, "--seconds", "3"),
+        out = subprocess.run(cpdrl_command("status", "--connect", endpoint, "--namespace", job.namespace,
+                                           "--seconds", "3"),
                              capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert all(spec.run_id in out.stdout for spec in job.runs())
@@ -125,7 +135,8 @@ def test_an_evaluation_is_acknowledged_once_written_and_a_resend_adds_no_row(tmp
                                             np.array([True, False])))
     with teacher_process(job, endpoint, tmp_path), client_session(endpoint) as session:
         acks: queue.Queue = queue.Queue()
-        session.declare_subscriber(keys.acks("eval-0"), lambda s: acks.put(from_bytes(s.payload.to_bytes(), "ack", limits)))
+        session.declare_subscriber(keys.acks("eval-0"),
+                                   lambda s: acks.put(from_bytes(s.payload.to_bytes(), "ack", limits)))
         student = ScriptedStudent(session, job.namespace, [run_id], job.preset, "eval-0")
         student.join()
         for _ in range(2):  # the first send, then a resend of the same epoch

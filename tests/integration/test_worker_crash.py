@@ -49,7 +49,8 @@ def test_a_worker_killed_ten_times_loses_nothing(tmp_path):
             if kill % 2:
                 time.sleep(rng.uniform(0.0, 2.0))
             else:
-                wait_until(lambda: (joins(worker_log) > joins_before and applied_count(run_dir) >= target)
+                wait_until(lambda joins_before=joins_before, target=target, worker=worker:
+                           (joins(worker_log) > joins_before and applied_count(run_dir) >= target)
                            or worker.poll() is not None, timeout=180, what=f"{target} applied episodes")
                 time.sleep(rng.uniform(0.0, 0.5))
             assert worker.poll() is None, f"the run ended before kill {kills + 1}"
@@ -72,7 +73,8 @@ def test_a_teacher_frozen_past_its_lease_loses_nothing(tmp_path):
     endpoint = free_endpoint()
     with teacher_process(job, endpoint, tmp_path, lease_ms=2000) as teacher:
         worker = worker_process(job, spec.run_id, endpoint, tmp_path, lease_ms=2000)
-        wait_until(lambda: (run_dir / "trace.csv").exists() and len((run_dir / "trace.csv").read_text().splitlines()) > 10,
+        wait_until(lambda: (run_dir / "trace.csv").exists()
+                   and len((run_dir / "trace.csv").read_text().splitlines()) > 10,
                    timeout=120, what="episodes before the stall")
         teacher.send_signal(signal.SIGSTOP)
         time.sleep(6.0)  # three leases

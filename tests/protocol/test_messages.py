@@ -9,8 +9,24 @@ from protocol import codec
 from protocol.codec import ProtocolError, decode, encode
 from protocol.episode import Episode
 from protocol.messages import (
-    KINDS, MAX_SIGNALS, PROTOCOL_VERSION, REFUSALS, RETRYABLE_REFUSALS, SMALL_MESSAGE_BYTES, Ack, ContextBatch, EpisodeMessage, EvaluationMessage,
-    Hello, Limits, Status, Welcome, from_bytes, largest_limit, limits_for, to_bytes,
+    KINDS,
+    MAX_SIGNALS,
+    PROTOCOL_VERSION,
+    REFUSALS,
+    RETRYABLE_REFUSALS,
+    SMALL_MESSAGE_BYTES,
+    Ack,
+    ContextBatch,
+    EpisodeMessage,
+    EvaluationMessage,
+    Hello,
+    Limits,
+    Status,
+    Welcome,
+    from_bytes,
+    largest_limit,
+    limits_for,
+    to_bytes,
 )
 from protocol.presets import POINT_MASS
 

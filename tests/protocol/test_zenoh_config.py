@@ -12,7 +12,11 @@ from protocol.keys import RunKeys
 from protocol.messages import Ack, EpisodeMessage, from_bytes, largest_limit, limits_for, to_bytes
 from protocol.presets import POINT_MASS
 from protocol.zenoh_config import (
-    DEFAULT_ENDPOINT, WORKER_RETRY, ZENOH_FRAMING_BYTES, build_config, open_session,
+    DEFAULT_ENDPOINT,
+    WORKER_RETRY,
+    ZENOH_FRAMING_BYTES,
+    build_config,
+    open_session,
 )
 
 

@@ -14,9 +14,9 @@ from torch import nn
 import student_worker.envs  # noqa: F401  (registers cpdrl/StumpTracks-v0)
 from protocol.episode import Episode
 from protocol.presets import STUMP_TRACKS_TRIVIAL, SACSettings, stump_tracks_test_set
+from student_worker.contextual import recording
 from student_worker.envs import STUMP_TRACKS_ID
 from student_worker.learners import make_sac
-from student_worker.contextual import recording
 from student_worker.training import Student
 
 TINY = replace(

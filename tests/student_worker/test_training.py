@@ -18,7 +18,8 @@ def test_training_and_restoring_create_no_sb3_folders(tmp_path, monkeypatch):
     scratch.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     rng = np.random.default_rng(0)
-    student = Student(TINY, 0, recording(lambda: TINY.context_space.uniform(1, rng)[0], None, TINY.gamma), total_epochs=2)
+    student = Student(TINY, 0, recording(lambda: TINY.context_space.uniform(1, rng)[0], None, TINY.gamma),
+                      total_epochs=2)
     student.train(1)
     student.model.save(tmp_path / "model.zip")
     student.restore(tmp_path / "model.zip", epoch=1)
@@ -43,5 +44,6 @@ def test_ppo_sees_time_limit_ends_as_terminal_unless_bootstrapping_is_switched_o
     rng = np.random.default_rng(0)
     for bootstrap, wrapped in ((False, True), (True, False)):
         preset = replace(TINY, ppo=replace(TINY.ppo, bootstrap_timeouts=bootstrap))
-        student = Student(preset, 0, recording(lambda: preset.context_space.uniform(1, rng)[0], None, TINY.gamma), total_epochs=1)
+        student = Student(preset, 0, recording(lambda preset=preset: preset.context_space.uniform(1, rng)[0], None,
+                                               TINY.gamma), total_epochs=1)
         assert isinstance(student.vec_env.envs[0], TruncationAsTermination) is wrapped

@@ -4,8 +4,8 @@ from pathlib import Path
 import pytest
 
 from protocol.codec import decode, encode
-from protocol.messages import PROTOCOL_VERSION, Welcome, to_bytes
 from protocol.keys import RunKeys
+from protocol.messages import PROTOCOL_VERSION, Welcome, to_bytes
 from protocol.zenoh_config import build_config, open_session
 from student_worker.worker import StudentWorker, WorkerRefused
 from tests.service_helpers import free_endpoint, teacher_process, tiny_job
@@ -25,7 +25,8 @@ def test_a_teacher_speaking_another_protocol_version_is_refused(tmp_path):
 
         queryable = teacher.declare_queryable(RunKeys("ns", "pm-1").hello, answer)
         worker = StudentWorker(worker_session, "ns", "pm-1", "point_mass", Path(tmp_path), join_timeout_s=10)
-        with pytest.raises(WorkerRefused, match=f"version {PROTOCOL_VERSION + 1}.*version {PROTOCOL_VERSION}") as refused:
+        with pytest.raises(WorkerRefused,
+                           match=f"version {PROTOCOL_VERSION + 1}.*version {PROTOCOL_VERSION}") as refused:
             worker.join()
         assert refused.value.refusal == "protocol_version"
         worker.close()

@@ -252,7 +252,8 @@ class Loopback:
             self.tick()
         raise AssertionError(
             f"stuck after {MAX_TICKS} ticks: {self.applied} applied, {len(self.in_flight)} packets in flight, "
-            f"counts {dict(self.teacher.session.counts)}, students {[s.session.summary() for s in self.students.values()]}"
+            f"counts {dict(self.teacher.session.counts)}, "
+            f"students {[s.session.summary() for s in self.students.values()]}"
         )
 
     def finish(self) -> None:
