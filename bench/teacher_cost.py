@@ -112,16 +112,16 @@ def episode_cost(preset: Preset, rounds: int, per_round: int, warmup: int) -> di
     cp_drl: CPDRL = make_cp_drl(preset, seed=0)
     currot = make_currot(preset, seed=0)
     ensembles = CausalEnsembles(preset.state_dim, preset.action_dim, preset.cp_drl, torch.Generator().manual_seed(0))
-    for episode in episodes[:warmup]:
-        cp_drl.update(episode)
+    for i, episode in enumerate(episodes[:warmup]):
+        cp_drl.update(i, episode)
         ensembles.observe(episode)
     samples: dict[str, list[float]] = {"update_ms": [], "observe_ms": [], "currot_update_ms": []}
     left_out = 0
     for _ in range(rounds):
         for curriculum, name in ((cp_drl, "update_ms"), (currot, "currot_update_ms")):
-            for episode in episodes:
+            for i, episode in enumerate(episodes):
                 version = curriculum.version
-                elapsed = seconds(lambda curriculum=curriculum, episode=episode: curriculum.update(episode))
+                elapsed = seconds(lambda curriculum=curriculum, i=i, episode=episode: curriculum.update(i, episode))
                 if curriculum.version == version:
                     samples[name].append(elapsed)
                 else:
@@ -147,7 +147,7 @@ def mid_run(curriculum: Currot, rng: np.random.Generator, min_updates: int, max_
     """Drive updates until the gate is open and both buffers are full; returns the updates made."""
     n = curriculum.settings.n_particles
     for made in range(1, max_updates + 1):
-        contexts = np.stack([curriculum.sample() for _ in range(curriculum.settings.n_update)])
+        contexts = np.stack([curriculum.sample(i) for i in range(curriculum.settings.n_update)])
         curriculum.update_distribution(contexts, synthetic_returns(contexts, rng))
         full = curriculum.success_buffer.returns.shape[0] == n and curriculum.fail_returns.shape[0] == n
         if made >= min_updates and curriculum.threshold_reached and full:
@@ -162,7 +162,7 @@ def currot_update_cost(preset: Preset, timed: int) -> dict[str, Any]:
     warm = mid_run(curriculum, rng, min_updates=10, max_updates=400)
     update_s = []
     for _ in range(timed):
-        contexts = np.stack([curriculum.sample() for _ in range(settings.n_update)])
+        contexts = np.stack([curriculum.sample(i) for i in range(settings.n_update)])
         returns = synthetic_returns(contexts, rng)
         update_s.append(seconds(lambda contexts=contexts, returns=returns:
                                 curriculum.update_distribution(contexts, returns)))

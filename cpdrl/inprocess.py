@@ -20,7 +20,7 @@ from student_worker.contextual import recording
 from student_worker.evaluation import EvaluationResult
 from student_worker.training import Student
 from teacher_service.curricula.base import Curriculum, make_curriculum
-from teacher_service.dealer import ContextDealer
+from teacher_service.dealer import ContextDealer, DealtContext
 from teacher_service.state_hash import state_digest
 
 
@@ -46,12 +46,17 @@ def run_in_process(
     torch.set_num_threads(1)
     curriculum = make_curriculum(method, preset, seed, **(curriculum_options or {}))
     dealer = ContextDealer(curriculum, window)
-    queue = deque(dealt.context for dealt in dealer.initial())
+    queue = deque(dealer.initial())
+    playing: list[DealtContext] = []  # the context of the episode in progress (one learner: one at a time)
     record = RunRecord()
+
+    def next_context() -> np.ndarray:
+        playing[:] = [queue.popleft()]
+        return playing[0].context
 
     def on_episode(context: np.ndarray, episode: Episode) -> None:
         version = curriculum.version
-        queue.append(dealer.apply(episode).context)
+        queue.append(dealer.apply(playing[0].context_id, episode))
         record.episodes.append(
             {"context": context.tolist(), "return": episode.performance(preset.currot.return_kind),
              "length": episode.length}
@@ -68,7 +73,7 @@ def run_in_process(
         returns = result.discounted_returns if preset.eval_return_kind == "discounted" else result.undiscounted_returns
         record.evaluations.append({"epoch": epoch, "env_steps": env_steps, "return": float(np.mean(returns))})
 
-    student = Student(preset, seed, recording(queue.popleft, on_episode, preset.gamma), on_evaluation,
+    student = Student(preset, seed, recording(next_context, on_episode, preset.gamma), on_evaluation,
                       total_epochs=epochs)
     student.train(epochs)
     return record, curriculum, student

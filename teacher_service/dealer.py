@@ -35,14 +35,15 @@ class ContextDealer:
         """Contexts 0 .. W-1, drawn before any episode is applied."""
         return [self._draw() for _ in range(self.window)]
 
-    def apply(self, episode: Episode) -> DealtContext:
-        """Apply episode j (in order) to the curriculum, then draw context j + W."""
-        self.curriculum.update(episode)
+    def apply(self, context_id: int, episode: Episode) -> DealtContext:
+        """Apply the episode of context `context_id` (episodes in order) to the curriculum, then draw the
+        next context: context j + W after the j-th episode."""
+        self.curriculum.update(context_id, episode)
         self.applied += 1
         return self._draw()
 
     def _draw(self) -> DealtContext:
-        dealt = DealtContext(self.next_id, self.curriculum.sample(), self.curriculum.version)
+        dealt = DealtContext(self.next_id, self.curriculum.sample(self.next_id), self.curriculum.version)
         self.next_id += 1
         return dealt
 

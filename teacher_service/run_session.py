@@ -159,7 +159,7 @@ class RunSession:
             return Outcome()
         self.next_seq[worker] += 1
         version, reports = self.curriculum.version, self.curriculum.reports
-        new = self.dealer.apply(message.to_episode())
+        new = self.dealer.apply(message.context_id, message.to_episode())
         del self.outstanding[message.context_id]
         self.completed.add(message.context_id)
         self.outstanding[new.context_id] = new

@@ -31,12 +31,14 @@ class Curriculum(ABC):
         return self.version
 
     @abstractmethod
-    def sample(self) -> np.ndarray:
-        """Draw one context, shape [d]."""
+    def sample(self, context_id: int) -> np.ndarray:
+        """Draw context `context_id` (the dealer numbers them 0, 1, 2, ...), shape [d]. Up to W contexts
+        are out at once: a method that must remember what it dealt (an arm, a goal, a replay) keys it by id."""
 
     @abstractmethod
-    def update(self, episode: Episode) -> None:
-        """Take one finished episode, in arrival order; may trigger a distribution update."""
+    def update(self, context_id: int, episode: Episode) -> None:
+        """Take the finished episode of context `context_id`, in the order episodes are applied; may
+        trigger a distribution update."""
 
     @abstractmethod
     def metrics(self) -> dict[str, float]:

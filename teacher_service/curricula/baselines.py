@@ -29,10 +29,10 @@ class FixedDistribution(Curriculum):
         self.window_returns: list[float] = []
         self._metrics: dict[str, float] = {}
 
-    def sample(self) -> np.ndarray:
+    def sample(self, context_id: int) -> np.ndarray:
         return self.draw(1, self.rng)[0]
 
-    def update(self, episode: Episode) -> None:
+    def update(self, context_id: int, episode: Episode) -> None:
         self.episodes += 1
         self.window_contexts.append(np.asarray(episode.context, dtype=np.float64))
         self.window_returns.append(episode.performance(self.preset.currot.return_kind))

@@ -35,10 +35,10 @@ class CPDRL(Currot):
         self.batch_bonus: list[float] = []
         self.batch_disagreements: list[dict[str, float]] = []
 
-    def update(self, episode: Episode) -> None:
+    def update(self, context_id: int, episode: Episode) -> None:
         if episode.length < self.min_length:
             return
-        super().update(episode)
+        super().update(context_id, episode)
 
     def performance(self, episode: Episode) -> float:
         disagreements = self.ensembles.observe(episode)

@@ -43,12 +43,12 @@ class Currot(Curriculum):
 
     # -- the Curriculum interface -------------------------------------------------------------
 
-    def sample(self) -> np.ndarray:
+    def sample(self, context_id: int) -> np.ndarray:
         particle = self.particles[self.rng.integers(self.particles.shape[0])]
         noise = SAMPLING_NOISE * self.space.extent
         return np.clip(particle + self.rng.uniform(-noise, noise), self.lb, self.ub)
 
-    def update(self, episode: Episode) -> None:
+    def update(self, context_id: int, episode: Episode) -> None:
         self.episodes += 1
         self.observe(np.asarray(episode.context, dtype=np.float64), self.performance(episode))
 

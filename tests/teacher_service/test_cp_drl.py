@@ -24,8 +24,8 @@ def random_episode(rng: np.random.Generator, context: np.ndarray, t: int = 20) -
 def test_the_return_currot_sees_is_r_plus_weighted_disagreement():
     curriculum = make_curriculum("cp_drl", POINT_MASS, seed=0)
     shadow = copy.deepcopy(curriculum.ensembles)
-    episode = random_episode(np.random.default_rng(0), curriculum.sample())
-    curriculum.update(episode)
+    episode = random_episode(np.random.default_rng(0), curriculum.sample(0))
+    curriculum.update(0, episode)
     disagreements = shadow.observe(episode)
     expected = episode.discounted_return + 10.0 * disagreements["transition"]
     assert curriculum.pending_returns == [pytest.approx(expected, rel=1e-12)]
@@ -57,23 +57,23 @@ def test_one_step_episodes_are_reported_by_default_and_dropped_by_the_reference_
     paper = make_curriculum("cp_drl", POINT_MASS, seed=0)
     reference = make_curriculum("cp_drl", POINT_MASS, seed=0, report_one_step_episodes=False)
     for curriculum in (paper, reference):
-        curriculum.update(random_episode(rng, curriculum.sample(), t=1))
+        curriculum.update(0, random_episode(rng, curriculum.sample(0), t=1))
     assert len(paper.pending_returns) == 1 and len(reference.pending_returns) == 0
 
 
 def test_state_round_trip_continues_bit_for_bit_through_updates():
     rng = np.random.default_rng(2)
     original = make_curriculum("cp_drl", POINT_MASS, seed=3, n_update=10)
-    for _ in range(25):
-        original.update(random_episode(rng, original.sample()))
+    for i in range(25):
+        original.update(i, random_episode(rng, original.sample(i)))
     restored = make_curriculum("cp_drl", POINT_MASS, seed=77, n_update=10)
     restored.load_state_dict(copy.deepcopy(original.state_dict()))
     assert state_digest(restored.state_dict()) == state_digest(original.state_dict())
-    for _ in range(30):  # crosses three distribution updates
-        episode = random_episode(rng, original.sample())
-        np.testing.assert_array_equal(episode.context, restored.sample())
-        original.update(episode)
-        restored.update(episode)
+    for i in range(25, 55):  # crosses three distribution updates
+        episode = random_episode(rng, original.sample(i))
+        np.testing.assert_array_equal(episode.context, restored.sample(i))
+        original.update(i, episode)
+        restored.update(i, episode)
     assert original.version == restored.version == 5
     assert state_digest(restored.state_dict()) == state_digest(original.state_dict())
 
@@ -88,10 +88,10 @@ def test_bonus_pairing_controls_keep_the_bonus_level_and_drop_its_link_to_the_co
     curriculum = make_curriculum("cp_drl", POINT_MASS, seed=0, n_update=8, bonus_pairing=pairing)
     rng = np.random.default_rng(2)
     plain = []
-    for _ in range(8):
-        episode = random_episode(rng, curriculum.sample(), t=int(rng.integers(2, 30)))
+    for i in range(8):
+        episode = random_episode(rng, curriculum.sample(i), t=int(rng.integers(2, 30)))
         plain.append(episode.discounted_return)
-        curriculum.update(episode)
+        curriculum.update(i, episode)
     ((bonus, received),) = seen
     given = received - np.array(plain)
     if pairing == "own":

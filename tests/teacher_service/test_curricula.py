@@ -10,7 +10,7 @@ from teacher_service.curricula.switches import Switches
 @pytest.mark.parametrize("preset", sorted(PRESETS))
 def test_every_registered_curriculum_builds_on_every_preset(name, preset):
     curriculum = make_curriculum(name, PRESETS[preset], seed=1)
-    assert PRESETS[preset].context_space.contains(curriculum.sample()[None]).all()
+    assert PRESETS[preset].context_space.contains(curriculum.sample(0)[None]).all()
 
 
 def test_a_factory_gets_checked_switches_and_an_unknown_name_lists_the_offered_ones():

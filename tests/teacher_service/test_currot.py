@@ -38,9 +38,9 @@ class AnalyticModel:
 
 def drive(curriculum, fn, updates: int, n_update: int = 40) -> list[float]:
     w2 = []
-    for _ in range(updates):
-        for _ in range(n_update):
-            c = curriculum.sample()
+    for u in range(updates):
+        for i in range(n_update):
+            c = curriculum.sample(u * n_update + i)
             curriculum.observe(c, fn(c))
         w2.append(curriculum.metrics()["curriculum/w2_to_target"])
     return w2
@@ -112,7 +112,7 @@ def test_waits_for_the_threshold_before_moving():
 
 def test_sample_is_a_particle_plus_small_jitter():
     curriculum = make_curriculum("currot", POINT_MASS, seed=6)
-    samples = np.array([curriculum.sample() for _ in range(200)])
+    samples = np.array([curriculum.sample(i) for i in range(200)])
     gaps = np.min(np.abs(samples[:, None, :] - curriculum.particles[None]).max(-1), axis=1)
     assert np.all(gaps <= 1e-3 * SPACE.extent.max() + 1e-12)
     assert np.all(SPACE.contains(samples))
@@ -122,16 +122,16 @@ def test_sample_is_a_particle_plus_small_jitter():
 def test_state_dict_round_trip_continues_identically(name):
     fn = smooth_return
     original = make_curriculum(name, POINT_MASS, seed=8)
-    for _ in range(5 * 40 + 13):  # mid-batch: the pending batch must round-trip too
-        c = original.sample()
-        original.update(episode_stub(c, fn(c)))
+    for i in range(5 * 40 + 13):  # mid-batch: the pending batch must round-trip too
+        c = original.sample(i)
+        original.update(i, episode_stub(c, fn(c)))
     restored = make_curriculum(name, POINT_MASS, seed=99)
     restored.load_state_dict(copy.deepcopy(original.state_dict()))
-    for _ in range(2 * 40):
-        c1, c2 = original.sample(), restored.sample()
+    for i in range(5 * 40 + 13, 7 * 40 + 13):
+        c1, c2 = original.sample(i), restored.sample(i)
         np.testing.assert_array_equal(c1, c2)
-        original.update(episode_stub(c1, fn(c1)))
-        restored.update(episode_stub(c2, fn(c2)))
+        original.update(i, episode_stub(c1, fn(c1)))
+        restored.update(i, episode_stub(c2, fn(c2)))
     assert original.metrics() == restored.metrics()
     if name == "currot":
         np.testing.assert_array_equal(original.particles, restored.particles)
@@ -142,8 +142,8 @@ def test_state_dict_round_trip_continues_identically(name):
 def test_baselines_sample_their_distributions():
     rand = make_curriculum("random", POINT_MASS, seed=1)
     default = make_curriculum("default", POINT_MASS, seed=1)
-    r = np.array([rand.sample() for _ in range(500)])
-    d = np.array([default.sample() for _ in range(500)])
+    r = np.array([rand.sample(i) for i in range(500)])
+    d = np.array([default.sample(i) for i in range(500)])
     assert np.all(SPACE.contains(r)) and r[:, 1].std() > 1.5
     assert np.all(SPACE.contains(d)) and np.all(nearest_mode_distance(d) < 0.06)
 
