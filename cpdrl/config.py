@@ -29,7 +29,7 @@ class JobConfig:
     preset: str = "point_mass"
     """Environment preset (protocol.presets): context space, samplers, curriculum and learner settings."""
     methods: list[str] = field(default_factory=lambda: ["cp_drl", "currot"])
-    """Curricula to run, by registry name: cp_drl, currot, random, default."""
+    """Curricula to run, by registry name: cp_drl, currot, random, default; acl, alp_gmm (Point Mass)."""
     seeds: list[int] = field(default_factory=lambda: [1])
     """One run per (method, seed); all of a run's randomness derives from its seed."""
     epochs: int = 40
@@ -66,7 +66,8 @@ class JobConfig:
         for method, switches in self.curriculum.items():
             if not isinstance(switches, dict):
                 raise ValueError(f"curriculum.{method}: need a table of switches, not {switches!r}")
-            resolve_switches(method, preset, switches)
+        for method in self.methods:  # every method, tabled or not: a preset without its settings refuses it
+            resolve_switches(method, preset, self.curriculum.get(method, {}))
         if not self.seeds or any(type(s) is not int or s < 0 for s in self.seeds):
             raise ValueError(f"seeds: need non-negative ints, got {self.seeds!r}")
         if type(self.workers) is not int or self.workers < 1:

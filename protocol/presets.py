@@ -51,6 +51,36 @@ class CPDRLSettings:
 
 
 @dataclass(frozen=True)
+class ACLSettings:
+    """ACL (Graves et al. 2017): Exp3.S over a grid of bins, as currot's point_mass_2d_experiment.py
+    runs it (docs/ALGORITHM_BASELINES.md, ACL); a preset without them refuses `acl`."""
+
+    bins: int  # per context dimension: bins ** d arms, each its bin's centre plus uniform jitter in the bin
+    eta: float  # Exp3.S step size (ACL_ETA)
+    eps: float  # uniform exploration mixed into the sampling probabilities (ACL_EPS)
+    norm_hist_len: int  # the experiment passes it, exp3s.py never reads it: used by normalisation "window" only
+    normalisation: str  # "history": min/max of every reward so far (exp3s.py); "window": of the last norm_hist_len
+    return_kind: str  # the R of |R - the arm's last R|: the ACLWrapper passes the discounted return
+
+
+@dataclass(frozen=True)
+class ALPGMMSettings:
+    """ALP-GMM (Portelas et al. 2019) as currot's point_mass_2d_experiment.py runs it: its AG_* constants
+    (PPO's row), the rest alp_gmm.py's defaults (docs/ALGORITHM_BASELINES.md, ALP-GMM); a preset without
+    them refuses `alp_gmm`."""
+
+    fit_rate: int  # episodes between GMM fits; each fit takes the last fit_rate; the first fit_rate uniform
+    random_task_ratio: float  # share of uniform tasks once a GMM is fitted (AG_P_RAND)
+    max_size: int  # the ALP's nearest-neighbour store keeps its last max_size at each flush (AG_MAX_SIZE)
+    buffer_size: int = 500  # tasks that gather in the ALP's buffer before a flush into the store
+    min_components: int = 2  # a fit tries min_components .. max_components Gaussians (potential_ks)
+    max_components: int = 10
+    criterion: str = "aic"  # the fit kept: lowest "aic" (gmm_fitness_fun) or "bic"
+    em_inits: int = 1  # EM restarts per candidate GMM (nb_em_init)
+    return_kind: str = "discounted"  # the R of ALP = |R - R of the nearest earlier task|: the wrapper's
+
+
+@dataclass(frozen=True)
 class PPOSettings:
     """SB3 PPO as in ALGORITHM.md 3.3, with the shared 3x128 tanh trunk of the reference's SB3 1.3."""
 
@@ -117,6 +147,8 @@ class Preset:
     eval_episodes: int = 100
     eval_deterministic: bool = False
     eval_return_kind: str = "discounted"
+    acl: ACLSettings | None = None  # Point Mass only: the other presets refuse `acl`
+    alp_gmm: ALPGMMSettings | None = None  # Point Mass only: the other presets refuse `alp_gmm`
 
 
 # --- Point Mass (ALGORITHM.md 3.2) ---------------------------------------------------------------
@@ -167,6 +199,9 @@ POINT_MASS = Preset(
     ),
     cp_drl=CPDRLSettings(weights={"state": 0.0, "action": 0.0, "transition": 10.0, "reward": 0.0}),
     learner="ppo",
+    acl=ACLSettings(bins=50, eta=0.025, eps=0.2, norm_hist_len=2000, normalisation="history",
+                    return_kind="discounted"),
+    alp_gmm=ALPGMMSettings(fit_rate=100, random_task_ratio=0.1, max_size=500),
 )
 
 # --- Stump Tracks (TeachMyAgent's parametric continuous stump tracks; ALGORITHM.md 4) -------------

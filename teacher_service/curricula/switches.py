@@ -12,10 +12,11 @@ from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal, Self, get_args, get_origin, get_type_hints
 
-from protocol.presets import CPDRLSettings, CurrotSettings, Preset
+from protocol.presets import PRESETS, ACLSettings, ALPGMMSettings, CPDRLSettings, CurrotSettings, Preset
 
 COMPONENTS = ("state", "action", "transition", "reward")  # of causal misalignment, one weight each
 TYPE_NAMES = {int: "an int", float: "a number", bool: "true or false"}
+MAX_ACL_BINS = 1000  # per dimension: 10^6 arms in 2-d, 8 MB of weights
 
 
 @dataclass(frozen=True)
@@ -145,6 +146,98 @@ class CPDRLSwitches(CurrotSwitches):
         weights = {c: getattr(self, f"weight_{c}") for c in COMPONENTS}
         return CPDRLSettings(weights, **{f.name: getattr(self, f.name) for f in fields(CPDRLSettings)
                                          if f.name != "weights"})
+
+
+@dataclass(frozen=True)
+class ACLSwitches(Switches):
+    """ACL (docs/ALGORITHM_BASELINES.md): the fields of protocol.presets.ACLSettings. A preset without
+    them refuses the method by name."""
+
+    bins: int
+    """Bins per context dimension: bins ** d arms (Point Mass: 50 x 50 = 2,500)."""
+    eta: float
+    """Exp3.S step size."""
+    eps: float
+    """Share of uniform exploration in the sampling probabilities."""
+    norm_hist_len: int
+    """Rewards the "window" normalisation takes its min and max over (exp3s.py never reads it)."""
+    normalisation: Literal["history", "window"]
+    """Progress scaled to [-1, 1] by the min and max of every reward so far (exp3s.py), or of the last
+    norm_hist_len."""
+    return_kind: Literal["discounted", "undiscounted"]
+    """The return R of an arm's progress |R - the arm's last R|."""
+
+    @classmethod
+    def defaults(cls, preset: Preset) -> dict[str, Any]:
+        return _preset_settings(preset, "acl", "ACL")
+
+    def out_of_range(self) -> Iterator[tuple[str, str]]:
+        if not 1 <= self.bins <= MAX_ACL_BINS:
+            yield "bins", f"must be at least 1 and at most {MAX_ACL_BINS}, not {self.bins}"
+        if not (math.isfinite(self.eta) and self.eta > 0):
+            yield "eta", f"must be finite and above 0, not {self.eta}"
+        if not 0 <= self.eps <= 1:
+            yield "eps", f"must be between 0 and 1, not {self.eps}"
+        if self.norm_hist_len < 1:
+            yield "norm_hist_len", f"must be at least 1, not {self.norm_hist_len}"
+
+    def acl_settings(self) -> ACLSettings:
+        return ACLSettings(**{f.name: getattr(self, f.name) for f in fields(ACLSettings)})
+
+
+@dataclass(frozen=True)
+class ALPGMMSwitches(Switches):
+    """ALP-GMM (docs/ALGORITHM_BASELINES.md): the fields of protocol.presets.ALPGMMSettings. A preset
+    without them refuses the method by name."""
+
+    fit_rate: int
+    """Episodes between GMM fits; a fit takes the last fit_rate episodes; the first fit_rate tasks are uniform."""
+    random_task_ratio: float
+    """Share of uniform tasks once a GMM is fitted."""
+    max_size: int
+    """Earlier tasks the ALP's nearest-neighbour store keeps at each flush of its buffer."""
+    buffer_size: int
+    """Tasks that gather in the ALP's buffer before they join the store."""
+    min_components: int
+    """Fewest Gaussians a fit tries."""
+    max_components: int
+    """Most Gaussians a fit tries."""
+    criterion: Literal["aic", "bic"]
+    """Which of the candidate GMMs is kept: the lowest AIC (the reference) or BIC."""
+    em_inits: int
+    """EM restarts per candidate GMM."""
+    return_kind: Literal["discounted", "undiscounted"]
+    """The return R of ALP = |R - R of the nearest earlier task|."""
+
+    @classmethod
+    def defaults(cls, preset: Preset) -> dict[str, Any]:
+        return _preset_settings(preset, "alp_gmm", "ALP-GMM")
+
+    def out_of_range(self) -> Iterator[tuple[str, str]]:
+        if not 0 <= self.random_task_ratio <= 1:
+            yield "random_task_ratio", f"must be between 0 and 1, not {self.random_task_ratio}"
+        for key in ("max_size", "buffer_size", "min_components", "em_inits"):
+            if getattr(self, key) < 1:
+                yield key, f"must be at least 1, not {getattr(self, key)}"
+        if self.max_components < self.min_components:
+            yield "max_components", (f"must be at least min_components ({self.min_components}), "
+                                     f"not {self.max_components}")
+        if self.fit_rate < self.max_components:  # a GMM of k components is fitted to at least k points
+            yield "fit_rate", f"must be at least max_components ({self.max_components}), not {self.fit_rate}"
+
+    def alp_gmm_settings(self) -> ALPGMMSettings:
+        return ALPGMMSettings(**{f.name: getattr(self, f.name) for f in fields(ALPGMMSettings)})
+
+
+def _preset_settings(preset: Preset, attribute: str, label: str) -> dict[str, Any]:
+    """A method's settings on `preset` (the field `attribute` of Preset) as switches; a preset without
+    them refuses the method, named as registered (`attribute`), with the presets that have them."""
+    settings = getattr(preset, attribute)
+    if settings is None:
+        having = ", ".join(p.name for p in PRESETS.values() if getattr(p, attribute) is not None)
+        raise ValueError(f"curriculum {attribute!r} is not offered on preset {preset.name!r}: it has no {label} "
+                         f"settings (Preset.{attribute}); presets with them: {having}")
+    return asdict(settings)
 
 
 def _checked(key: str, value: Any, kind: Any) -> Any:

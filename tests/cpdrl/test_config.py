@@ -184,10 +184,12 @@ def test_the_switches_are_the_fields_of_the_presets_settings():
 def test_the_test_only_curriculum_is_never_offered_nor_accepted_in_a_users_job():
     from teacher_service.curricula import offered_curricula
 
-    assert offered_curricula() == ["cp_drl", "currot", "default", "random"]
+    offered = offered_curricula()
+    assert {"acl", "alp_gmm", "cp_drl", "currot", "default", "random"} <= set(offered) and "sequence" not in offered
+    assert offered == sorted(offered)
     assert JobConfig.from_dict({"methods": ["sequence"]}).methods == ["sequence"]  # tests build such jobs
     with pytest.raises(SystemExit,
-                       match=r"methods: unknown curriculum 'sequence'; known: cp_drl, currot, default, random$"):
+                       match=rf"methods: unknown curriculum 'sequence'; known: {', '.join(offered)}$"):
         load_job(None, {"methods": ["sequence"]})
     with pytest.raises(ValueError) as error:
         JobConfig.from_dict({"methods": ["curriculum_of_doom"]})

@@ -26,3 +26,22 @@ def test_service_equals_inprocess_after_every_update(tmp_path, window):
     in_process = [row["state_hash"] for row in record.updates]
     assert len(in_process) >= 5
     assert service == in_process
+
+
+def test_issue_12_curricula_equal_inprocess_through_one_teacher(tmp_path):
+    """ACL and ALP-GMM served side by side by one teacher: every report's state hash as in-process."""
+    job = tiny_job(tmp_path, methods=["acl", "alp_gmm"], epochs=6, curriculum={"alp_gmm": {"fit_rate": 10}})
+    endpoint = free_endpoint()
+    with teacher_process(job, endpoint, tmp_path):
+        workers = {spec.run_id: worker_process(job, spec.run_id, endpoint, tmp_path) for spec in job.runs()}
+        for run_id, worker in workers.items():
+            assert worker.wait(timeout=240) == 0, (tmp_path / f"worker-{run_id}.log").read_text()[-3000:]
+    compared = {}
+    for spec in job.runs():
+        with open(tmp_path / "runs" / spec.run_id / "metrics.csv", newline="") as f:
+            service = [row["state_hash"] for row in csv.DictReader(f)]
+        record, _, _ = run_in_process(spec.resolved_preset(), spec.method, spec.seed, spec.epochs,
+                                      window=spec.window, curriculum_options=spec.curriculum)
+        assert service == [row["state_hash"] for row in record.updates], spec.method
+        compared[spec.method] = len(service)
+    assert compared["alp_gmm"] >= 5 and compared["acl"] >= 1, compared
