@@ -81,6 +81,43 @@ class ALPGMMSettings:
 
 
 @dataclass(frozen=True)
+class GoalGANSettings:
+    """GoalGAN (Florensa et al. 2018) as currot's point_mass_2d_experiment.py runs it: its GG_* constants
+    (PPO's row), the GoalGAN call's arguments and the GAN's defaults of goal_gan/gan.py and generator.py
+    (docs/ALGORITHM_BASELINES.md, GoalGAN); a preset without them refuses `goal_gan`."""
+
+    noise_level: float  # std of the noise on new goals and on replayed old ones, per unit of extent (GG_NOISE_LEVEL)
+    fit_rate: int  # labelled goals per fit (GG_FIT_RATE, the teacher's update_size)
+    p_old: float  # probability of replaying an old goal from the success buffer (GG_P_OLD)
+    n_rollouts: int = 2  # rollouts per new goal, whose mean success labels it
+    goid_lb: float = 0.25  # a goal is positive (of intermediate difficulty) iff goid_lb <= mean success <= goid_ub
+    goid_ub: float = 0.75
+    success_distance: float = 0.01  # buffered goals lie more than this times ||ub - lb|| apart
+    pretrain_samples: int = 1000  # uniform goals the GAN is pretrained on, all positive (0: no pretraining)
+    pretrain_iters: int = 500  # GAN iterations of the pretraining (StateGAN.pretrain's outer_iters)
+    gan_iters: int = 250  # GAN iterations per fit (GoalGAN.update's outer_iters)
+    batch_size: int = 64  # real goals per iteration (and as many generated ones)
+    learning_rate: float = 1e-3  # RMSprop's, generator and discriminator
+
+
+@dataclass(frozen=True)
+class SPRLSettings:
+    """SPRL (Klink et al.), self_paced_teacher_v2.py as currot's point_mass_2d_experiment.py runs it: a
+    Gaussian context distribution moved by trust-constr (docs/ALGORITHM_BASELINES.md, SPRL); a preset
+    without them (or without `log_target`) refuses `sprl`."""
+
+    delta: float  # DELTA: the performance threshold (perf_lb) on the importance-weighted expected return
+    kl_epsilon: float  # KL_EPS: bound on KL(old || new) of one update (max_kl)
+    kl_threshold: float  # KL_THRESHOLD: the std lower bound holds while the KL to the target exceeds it
+    episodes_per_update: int  # EP_PER_UPDATE: episodes of one batch (the wrapper's episodes_per_update)
+    initial_mean: tuple[float, ...]  # INITIAL_MEAN
+    initial_std: tuple[float, ...]  # INITIAL_VARIANCE = diag(initial_std ** 2)
+    std_lower_bound: tuple[float, ...]  # STD_LOWER_BOUND, on the Cholesky factor's diagonal
+    kl_samples: int = 1000  # samples of each Monte-Carlo KL estimate (the teacher's 1000)
+    return_kind: str = "discounted"  # the R of the batch: the SelfPacedWrapper's (use_undiscounted_reward False)
+
+
+@dataclass(frozen=True)
 class PPOSettings:
     """SB3 PPO as in ALGORITHM.md 3.3, with the shared 3x128 tanh trunk of the reference's SB3 1.3."""
 
@@ -149,6 +186,9 @@ class Preset:
     eval_return_kind: str = "discounted"
     acl: ACLSettings | None = None  # Point Mass only: the other presets refuse `acl`
     alp_gmm: ALPGMMSettings | None = None  # Point Mass only: the other presets refuse `alp_gmm`
+    sprl: SPRLSettings | None = None  # Point Mass only: the other presets refuse `sprl`
+    log_target: Callable[[np.ndarray], np.ndarray] | None = None  # log-density of the target, [n, d] -> [n]
+    goal_gan: GoalGANSettings | None = None  # Point Mass only: the other presets refuse `goal_gan`
 
 
 # --- Point Mass (ALGORITHM.md 3.2) ---------------------------------------------------------------
@@ -162,6 +202,17 @@ def point_mass_target(n: int, rng: np.random.Generator) -> np.ndarray:
     """The two narrow gates, equal weights, component drawn per sample; not truncated (as CP-DRL's code)."""
     components = rng.integers(0, 2, size=n)
     return _PM_MEANS[components] + _PM_STD * rng.standard_normal((n, 2))
+
+
+def point_mass_log_target(contexts: np.ndarray) -> np.ndarray:
+    """The target's log-likelihood as point_mass_2d_experiment.py defines it for SPRL: the density of the
+    untruncated two-gate mixture (equal weights, std 0.01) times the experiment's extra 0.5 ("since exactly
+    half of the distribution is out of bounds"), i.e. log(0.25 * (N_0(c) + N_1(c))); [n, 2] -> [n]."""
+    contexts = np.atleast_2d(np.asarray(contexts, dtype=np.float64))
+    d = contexts.shape[1]
+    squared = np.sum(((contexts[:, None, :] - _PM_MEANS[None]) / _PM_STD) ** 2, axis=-1)  # [n, 2 gates]
+    log_normal = -0.5 * squared - d * np.log(_PM_STD) - 0.5 * d * np.log(2 * np.pi)
+    return np.log(0.25) + np.logaddexp(log_normal[:, 0], log_normal[:, 1])
 
 
 def point_mass_evaluation(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -202,6 +253,10 @@ POINT_MASS = Preset(
     acl=ACLSettings(bins=50, eta=0.025, eps=0.2, norm_hist_len=2000, normalisation="history",
                     return_kind="discounted"),
     alp_gmm=ALPGMMSettings(fit_rate=100, random_task_ratio=0.1, max_size=500),
+    sprl=SPRLSettings(delta=4.0, kl_epsilon=0.25, kl_threshold=8000.0, episodes_per_update=40,
+                      initial_mean=(0.0, 4.25), initial_std=(2.0, 1.875), std_lower_bound=(0.2, 0.1875)),
+    log_target=point_mass_log_target,
+    goal_gan=GoalGANSettings(noise_level=0.1, fit_rate=200, p_old=0.2),
 )
 
 # --- Stump Tracks (TeachMyAgent's parametric continuous stump tracks; ALGORITHM.md 4) -------------

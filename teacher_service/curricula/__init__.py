@@ -12,7 +12,15 @@ from teacher_service.curricula.base import (
     registered,
     resolve_switches,
 )
-from teacher_service.curricula.switches import ACLSwitches, ALPGMMSwitches, CPDRLSwitches, CurrotSwitches, Switches
+from teacher_service.curricula.switches import (
+    ACLSwitches,
+    ALPGMMSwitches,
+    CPDRLSwitches,
+    CurrotSwitches,
+    GoalGANSwitches,
+    SPRLSwitches,
+    Switches,
+)
 
 register("cp_drl", CPDRLSwitches, "teacher_service.curricula.cp_drl:make_cp_drl")
 register("currot", CurrotSwitches, "teacher_service.curricula.currot:make_currot")
@@ -20,6 +28,8 @@ register("random", Switches, "teacher_service.curricula.baselines:make_random")
 register("default", Switches, "teacher_service.curricula.baselines:make_default")
 register("acl", ACLSwitches, "teacher_service.curricula.acl:make_acl")
 register("alp_gmm", ALPGMMSwitches, "teacher_service.curricula.alp_gmm:make_alp_gmm")
+register("sprl", SPRLSwitches, "teacher_service.curricula.sprl:make_sprl")
+register("goal_gan", GoalGANSwitches, "teacher_service.curricula.goal_gan:make_goal_gan")
 register("sequence", Switches, "teacher_service.curricula.baselines:make_sequence", offered=False)  # delivery tests
 
 __all__ = ["CURRICULA", "Curriculum", "make_curriculum", "offered_curricula", "registered", "resolve_switches"]

@@ -9,10 +9,19 @@ from __future__ import annotations
 import difflib
 import math
 from collections.abc import Iterator, Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal, Self, get_args, get_origin, get_type_hints
 
-from protocol.presets import PRESETS, ACLSettings, ALPGMMSettings, CPDRLSettings, CurrotSettings, Preset
+from protocol.presets import (
+    PRESETS,
+    ACLSettings,
+    ALPGMMSettings,
+    CPDRLSettings,
+    CurrotSettings,
+    GoalGANSettings,
+    Preset,
+    SPRLSettings,
+)
 
 COMPONENTS = ("state", "action", "transition", "reward")  # of causal misalignment, one weight each
 TYPE_NAMES = {int: "an int", float: "a number", bool: "true or false"}
@@ -227,6 +236,104 @@ class ALPGMMSwitches(Switches):
 
     def alp_gmm_settings(self) -> ALPGMMSettings:
         return ALPGMMSettings(**{f.name: getattr(self, f.name) for f in fields(ALPGMMSettings)})
+
+
+@dataclass(frozen=True)
+class GoalGANSwitches(Switches):
+    """GoalGAN (docs/ALGORITHM_BASELINES.md): the fields of protocol.presets.GoalGANSettings. A preset
+    without them refuses the method by name."""
+
+    noise_level: float
+    """Std of the noise on new goals and on replayed old ones, per unit of the context extent."""
+    fit_rate: int
+    """Labelled goals per fit (a fit trains the GAN if any of them is of intermediate difficulty)."""
+    p_old: float
+    """Probability of replaying an old goal from the success buffer."""
+    n_rollouts: int
+    """Rollouts per new goal; their mean success labels the goal."""
+    goid_lb: float
+    """Lowest mean success of a goal of intermediate difficulty."""
+    goid_ub: float
+    """Highest mean success of a goal of intermediate difficulty; above it a goal joins the success buffer."""
+    success_distance: float
+    """Buffered goals lie more than this times the norm of the extent apart."""
+    pretrain_samples: int
+    """Uniform goals the GAN is pretrained on (0: none)."""
+    pretrain_iters: int
+    """GAN iterations of the pretraining."""
+    gan_iters: int
+    """GAN iterations per fit."""
+    batch_size: int
+    """Real goals per GAN iteration, and as many generated ones."""
+    learning_rate: float
+    """RMSprop's step size, generator and discriminator."""
+
+    @classmethod
+    def defaults(cls, preset: Preset) -> dict[str, Any]:
+        return _preset_settings(preset, "goal_gan", "GoalGAN")
+
+    def out_of_range(self) -> Iterator[tuple[str, str]]:
+        if not (math.isfinite(self.noise_level) and self.noise_level >= 0):
+            yield "noise_level", f"must be finite and at least 0, not {self.noise_level}"
+        if not 0 <= self.p_old <= 1:
+            yield "p_old", f"must be between 0 and 1, not {self.p_old}"
+        if not 0 <= self.goid_lb <= 1:
+            yield "goid_lb", f"must be between 0 and 1, not {self.goid_lb}"
+        if not self.goid_lb <= self.goid_ub <= 1:
+            yield "goid_ub", f"must be at least goid_lb ({self.goid_lb}) and at most 1, not {self.goid_ub}"
+        if not (math.isfinite(self.success_distance) and self.success_distance >= 0):
+            yield "success_distance", f"must be finite and at least 0, not {self.success_distance}"
+        for key in ("fit_rate", "n_rollouts", "pretrain_iters", "gan_iters", "batch_size"):
+            if getattr(self, key) < 1:
+                yield key, f"must be at least 1, not {getattr(self, key)}"
+        if self.pretrain_samples < 0:
+            yield "pretrain_samples", f"must be at least 0, not {self.pretrain_samples}"
+        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
+            yield "learning_rate", f"must be finite and above 0, not {self.learning_rate}"
+
+    def goal_gan_settings(self) -> GoalGANSettings:
+        return GoalGANSettings(**{f.name: getattr(self, f.name) for f in fields(GoalGANSettings)})
+
+
+@dataclass(frozen=True)
+class SPRLSwitches(Switches):
+    """SPRL (docs/ALGORITHM_BASELINES.md): the scalar fields of protocol.presets.SPRLSettings; its vectors
+    (initial mean and std, std lower bound) stay the preset's. A preset without them refuses the method by
+    name."""
+
+    delta: float
+    """Performance threshold on the importance-weighted expected return of a batch."""
+    kl_epsilon: float
+    """Bound on KL(old || new) of one distribution update."""
+    kl_threshold: float
+    """The std lower bound holds while the estimated KL to the target exceeds this."""
+    episodes_per_update: int
+    """Episodes of one batch: a distribution update after every this many."""
+    kl_samples: int
+    """Samples of each Monte-Carlo estimate of the KL to the target."""
+    return_kind: Literal["discounted", "undiscounted"]
+    """Which return of an episode the batch carries."""
+
+    @classmethod
+    def defaults(cls, preset: Preset) -> dict[str, Any]:
+        settings = _preset_settings(preset, "sprl", "SPRL")
+        return {f.name: settings[f.name] for f in fields(cls)}
+
+    def out_of_range(self) -> Iterator[tuple[str, str]]:
+        if not math.isfinite(self.delta):
+            yield "delta", f"must be finite, not {self.delta}"
+        if not (math.isfinite(self.kl_epsilon) and self.kl_epsilon > 0):
+            yield "kl_epsilon", f"must be finite and above 0, not {self.kl_epsilon}"
+        if not self.kl_threshold >= 0:  # inf: never exceeded, so the std lower bound never holds
+            yield "kl_threshold", f"must be at least 0, not {self.kl_threshold}"
+        for key in ("episodes_per_update", "kl_samples"):
+            if getattr(self, key) < 1:
+                yield key, f"must be at least 1, not {getattr(self, key)}"
+
+    def sprl_settings(self, preset: Preset) -> SPRLSettings:
+        """The preset's settings with these switches on top."""
+        assert preset.sprl is not None  # defaults() refused the preset otherwise
+        return replace(preset.sprl, **{f.name: getattr(self, f.name) for f in fields(self)})
 
 
 def _preset_settings(preset: Preset, attribute: str, label: str) -> dict[str, Any]:

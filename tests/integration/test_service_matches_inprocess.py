@@ -28,9 +28,16 @@ def test_service_equals_inprocess_after_every_update(tmp_path, window):
     assert service == in_process
 
 
+# A fit every 4 labelled goals (~9 episodes), the GAN's iterations few; goid_lb 0 so that goals the
+# tiny job's learner never reaches are positive too and every fit trains the GAN.
+GOAL_GAN_SHRUNK = {"fit_rate": 4, "gan_iters": 5, "pretrain_samples": 100, "pretrain_iters": 5, "goid_lb": 0.0}
+
+
 def test_issue_12_curricula_equal_inprocess_through_one_teacher(tmp_path):
-    """ACL and ALP-GMM served side by side by one teacher: every report's state hash as in-process."""
-    job = tiny_job(tmp_path, methods=["acl", "alp_gmm"], epochs=6, curriculum={"alp_gmm": {"fit_rate": 10}})
+    """ACL, ALP-GMM, GoalGAN and SPRL served side by side by one teacher: every report's state hash as in-process."""
+    job = tiny_job(tmp_path, methods=["acl", "alp_gmm", "goal_gan", "sprl"], epochs=6,
+                   curriculum={"alp_gmm": {"fit_rate": 10}, "goal_gan": GOAL_GAN_SHRUNK,
+                               "sprl": {"episodes_per_update": 10}})
     endpoint = free_endpoint()
     with teacher_process(job, endpoint, tmp_path):
         workers = {spec.run_id: worker_process(job, spec.run_id, endpoint, tmp_path) for spec in job.runs()}
@@ -45,3 +52,5 @@ def test_issue_12_curricula_equal_inprocess_through_one_teacher(tmp_path):
         assert service == [row["state_hash"] for row in record.updates], spec.method
         compared[spec.method] = len(service)
     assert compared["alp_gmm"] >= 5 and compared["acl"] >= 1, compared
+    assert compared["goal_gan"] >= 5, compared
+    assert compared["sprl"] >= 5, compared

@@ -6,7 +6,6 @@ from dataclasses import replace
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 from torch import nn
@@ -24,15 +23,6 @@ TINY = replace(
     sac=replace(STUMP_TRACKS_TRIVIAL.sac, learning_starts=100, batch_size=64),
     epoch_steps=300,
 )
-
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """As the workers run (STACK.md); two threads on a busy 2-core machine make SAC 30x slower."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def linear_shapes(module: nn.Module) -> list[tuple[int, int]]:
