@@ -17,7 +17,6 @@ forked Zenoh session hangs: use a DummyVecEnv, or spawn and create the wrapper i
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -31,12 +30,9 @@ from protocol.presets import PRESETS, Preset
 from protocol.runspec import RunSpec
 from protocol.zenoh_config import DEFAULT_ENDPOINT, build_config, open_session
 from student_worker.connection import TeacherConnection
-from student_worker.contextual import ContextualRecorder
+from student_worker.contextual import ContextualRecorder, SignalHook
 from student_worker.evaluation import Actor, EvaluationResult, evaluate_protocol
 
-# (episode, observations o_0 .. o_T) -> {name: one float per step}: the learner signals a run's
-# curriculum asks for (Welcome.signals), e.g. the learner's value estimates of the episode's states.
-SignalHook = Callable[[Episode, np.ndarray], dict[str, np.ndarray]]
 _CONNECTED: set[tuple[str, str]] = set()  # (namespace, run_id) of this process's own wrappers
 
 
@@ -73,10 +69,11 @@ class TeacherContexts(ContextualRecorder):
         self.connection = connection
         self.run_spec: RunSpec = connection.spec
         self.preset: Preset = self.run_spec.resolved_preset()
-        self.signals = signals
         self.total_steps = 0  # env steps taken through this wrapper
         self._pid = os.getpid()
         super().__init__(env, self._next_context, self._report, self.preset.gamma)
+        if signals is not None:
+            self.signals = self._requested(signals)
 
     def _connect(
         self, env: gym.Env, run_id: str | None, connect: str | list[str], namespace: str, preset: str | None,
@@ -115,13 +112,14 @@ class TeacherContexts(ContextualRecorder):
         self.total_steps += 1
         return super().step(action)
 
+    def _requested(self, signals: SignalHook) -> SignalHook:
+        """The hook's signals that the run's curriculum asks for (Welcome.signals), the others left out."""
+        wanted = self.connection.session.signals
+        return lambda episode, observations: {
+            name: values for name, values in signals(episode, observations).items() if name in wanted
+        }
+
     def _report(self, context: np.ndarray, episode: Episode) -> None:
-        if self.signals is not None:
-            episode.signals = {
-                name: np.asarray(values, dtype=np.float64)
-                for name, values in self.signals(episode, self.observations).items()
-                if name in self.connection.session.signals
-            }
         self.connection.report_episode(episode)
 
     def evaluate(self, act: Actor, epoch: int, env_steps: int | None = None) -> EvaluationResult:

@@ -17,6 +17,9 @@ from protocol.episode import Episode, discounted_sum
 ContextSource = Callable[[], np.ndarray]
 EpisodeSink = Callable[[np.ndarray, Episode], None]
 EnvWrapper = Callable[[gym.Env], gym.Env]  # wraps a preset's raw env into one whose resets take dealt contexts
+# (episode, observations o_0 .. o_T) -> {name: one float per step}: the learner signals a run's curriculum
+# asks for (Welcome.signals), e.g. the learner's value estimates of the episode's observations.
+SignalHook = Callable[[Episode, np.ndarray], dict[str, np.ndarray]]
 
 
 class ContextualRecorder(gym.Wrapper):
@@ -32,6 +35,7 @@ class ContextualRecorder(gym.Wrapper):
         super().__init__(env)
         self._next_context = next_context
         self._on_episode = on_episode
+        self.signals: SignalHook | None = None  # attached to each finished episode before it is handed on
         self._gamma = gamma
         self._context = np.empty(0)
         self._state = np.empty(0)
@@ -67,7 +71,13 @@ class ContextualRecorder(gym.Wrapper):
         self._observations.append(obs)
         self._state = info["state"]
         if (terminated or truncated) and self._on_episode is not None:
-            self._on_episode(self._context, self._episode(bool(terminated), bool(info["success"])))
+            episode = self._episode(bool(terminated), bool(info["success"]))
+            if self.signals is not None:
+                episode.signals = {
+                    name: np.asarray(values, dtype=np.float64)
+                    for name, values in self.signals(episode, self.observations).items()
+                }
+            self._on_episode(self._context, episode)
         return obs, reward, terminated, truncated, info
 
     def _episode(self, terminated: bool, success: bool) -> Episode:

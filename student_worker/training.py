@@ -9,13 +9,15 @@ from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
+import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 import student_worker.envs  # noqa: F401  (registers the environments)
 from protocol.presets import Preset
-from student_worker.contextual import EnvWrapper, TruncationAsTermination
+from student_worker.contextual import EnvWrapper, SignalHook, TruncationAsTermination
 from student_worker.evaluation import EvaluationResult, evaluate_protocol
 from student_worker.learners import make_ppo, make_sac
 from student_worker.seeds import StudentSeeds
@@ -41,6 +43,19 @@ def _sac(env: VecEnv, preset: Preset, seed: int, total_steps: int) -> BaseAlgori
 LEARNERS: dict[str, LearnerFactory] = {"ppo": _ppo, "sac": _sac}
 
 
+def value_estimates(model: BaseAlgorithm, observations: np.ndarray) -> np.ndarray:
+    """V(o_t) of an actor-critic's value head (PPO), one per observation; no RNG is drawn."""
+    if not hasattr(model.policy, "predict_values"):
+        raise ValueError(f"{type(model).__name__} has no state-value function to estimate V(o_t) with")
+    with torch.no_grad():
+        tensor, _ = model.policy.obs_to_tensor(observations)
+        return model.policy.predict_values(tensor).cpu().numpy().reshape(-1).astype(np.float64)
+
+
+# What a curriculum may ask of the SB3 learner with every episode (Curriculum.signals), by name.
+LEARNER_SIGNALS: dict[str, Callable[[BaseAlgorithm, np.ndarray], np.ndarray]] = {"value": value_estimates}
+
+
 def silenced(model: BaseAlgorithm) -> BaseAlgorithm:
     """A logger that writes nowhere: without one, every `learn()` call makes SB3 create an empty
     SB3-<timestamp> folder in the temporary directory (one per epoch per run)."""
@@ -62,9 +77,11 @@ class Student:
         on_evaluation: EvaluationSink | None = None,
         *,
         total_epochs: int,
+        signals: tuple[str, ...] = (),
     ) -> None:
         """`wrap_env` turns the preset's env into one whose resets take dealt contexts and which reports
-        every episode: contextual.recording(source, sink) in-process, a client.TeacherContexts in a worker."""
+        every episode: contextual.recording(source, sink) in-process, a client.TeacherContexts in a worker.
+        `signals`: the learner signals the run's curriculum asks for with every episode (LEARNER_SIGNALS)."""
         if preset.learner not in LEARNERS:
             raise ValueError(f"preset {preset.name!r} asks for learner {preset.learner!r}; known: {sorted(LEARNERS)}")
         self.preset = preset
@@ -72,12 +89,24 @@ class Student:
         self.seeds = StudentSeeds.from_run_seed(seed)
         self.on_evaluation = on_evaluation
         env: gym.Env = wrap_env(gym.make(preset.env_id))
+        if signals:
+            env.signals = self.signal_hook(signals)
         if preset.learner == "ppo" and not preset.ppo.bootstrap_timeouts:
             env = TruncationAsTermination(env)
         self.vec_env = DummyVecEnv([lambda: env])
         total_steps = total_epochs * preset.epoch_steps
         self.model = silenced(LEARNERS[preset.learner](self.vec_env, preset, self.seeds.learner, total_steps))
         self.epoch = 0
+
+    def signal_hook(self, signals: tuple[str, ...]) -> SignalHook:
+        """The hook computing the requested signals from this learner at each episode's end."""
+        unknown = sorted(set(signals) - set(LEARNER_SIGNALS))
+        if unknown:
+            raise ValueError(f"the SB3 learner cannot provide the learner signals {unknown}; it provides "
+                             f"{sorted(LEARNER_SIGNALS)}")
+        return lambda episode, observations: {
+            name: LEARNER_SIGNALS[name](self.model, observations[:-1]) for name in signals
+        }
 
     def restore(self, model_path: Path, epoch: int) -> None:
         """Continue from a checkpoint taken after `epoch` epochs (SAC's replay buffer is not in it)."""

@@ -47,7 +47,7 @@ class StudentWorker:
         self.checkpoints = LearnerCheckpoints(self.out_dir, config_hash(spec.to_config()), self.worker_id)
         self.student = Student(
             spec.resolved_preset(), spec.seed, lambda env: TeacherContexts(env, connection=self.connection),
-            self.on_evaluation, total_epochs=spec.epochs,
+            self.on_evaluation, total_epochs=spec.epochs, signals=self.connection.session.signals,
         )
         resent = self.connection.restore_spool()
         if self.checkpoints.restore(self.student) or resent:

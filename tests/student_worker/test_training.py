@@ -5,6 +5,8 @@ import tempfile
 from dataclasses import replace
 
 import numpy as np
+import pytest
+import torch
 
 from protocol.presets import POINT_MASS
 from student_worker.contextual import recording
@@ -47,3 +49,23 @@ def test_ppo_sees_time_limit_ends_as_terminal_unless_bootstrapping_is_switched_o
         student = Student(preset, 0, recording(lambda preset=preset: preset.context_space.uniform(1, rng)[0], None,
                                                TINY.gamma), total_epochs=1)
         assert isinstance(student.vec_env.envs[0], TruncationAsTermination) is wrapped
+
+
+def test_value_signals_ride_with_each_episode_and_leave_learning_unchanged():
+    """PLR's V(o_t): one per step at each episode's end, from the learner's value head, drawing no RNG."""
+    def train(signals: tuple[str, ...]) -> tuple[list, Student]:
+        rng, episodes = np.random.default_rng(0), []
+        student = Student(TINY, 0, recording(lambda: TINY.context_space.uniform(1, rng)[0],
+                                             lambda c, e: episodes.append(e), TINY.gamma),
+                          total_epochs=1, signals=signals)
+        student.train(1)
+        return episodes, student
+
+    with_values, student = train(("value",))
+    without, plain = train(())
+    assert with_values and all(e.signals["value"].shape == (e.length,) for e in with_values)
+    assert all(np.isfinite(e.signals["value"]).all() for e in with_values) and not without[0].signals
+    for a, b in zip(student.model.policy.parameters(), plain.model.policy.parameters()):
+        assert torch.equal(a, b)
+    with pytest.raises(ValueError, match=r"cannot provide the learner signals \['entropy'\]"):
+        Student(TINY, 0, recording(lambda: np.zeros(2), None, TINY.gamma), total_epochs=1, signals=("entropy",))
