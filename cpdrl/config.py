@@ -29,7 +29,8 @@ class JobConfig:
     preset: str = "point_mass"
     """Environment preset (protocol.presets): context space, samplers, curriculum and learner settings."""
     methods: list[str] = field(default_factory=lambda: ["cp_drl", "currot"])
-    """Curricula to run, by registry name: cp_drl, currot, random, default; acl, alp_gmm (Point Mass)."""
+    """Curricula to run, by registry name: cp_drl, currot, random, default; on Point Mass also acl, alp_gmm,
+    sprl, goal_gan, plr."""
     seeds: list[int] = field(default_factory=lambda: [1])
     """One run per (method, seed); all of a run's randomness derives from its seed."""
     epochs: int = 40

@@ -101,6 +101,17 @@ class GoalGANSettings:
 
 
 @dataclass(frozen=True)
+class PLRSettings:
+    """PLR (Jiang et al. 2021, Prioritized Level Replay) as currot's point_mass_2d_experiment.py runs it:
+    its PLR_* constants (docs/ALGORITHM_BASELINES.md, PLR); a preset without them refuses `plr`."""
+
+    replay_rate: float  # probability of replaying a buffered level once the buffer has one (PLR_REPLAY_RATE)
+    buffer_size: int  # levels kept; when full a new level replaces the lowest score if it scores higher
+    beta: float  # temperature of the rank prioritisation: P ~ (1 / rank) ** (1 / beta) (PLR_BETA)
+    rho: float  # share of the staleness distribution mixed into the replay distribution (PLR_RHO)
+
+
+@dataclass(frozen=True)
 class SPRLSettings:
     """SPRL (Klink et al.), self_paced_teacher_v2.py as currot's point_mass_2d_experiment.py runs it: a
     Gaussian context distribution moved by trust-constr (docs/ALGORITHM_BASELINES.md, SPRL); a preset
@@ -189,6 +200,7 @@ class Preset:
     sprl: SPRLSettings | None = None  # Point Mass only: the other presets refuse `sprl`
     log_target: Callable[[np.ndarray], np.ndarray] | None = None  # log-density of the target, [n, d] -> [n]
     goal_gan: GoalGANSettings | None = None  # Point Mass only: the other presets refuse `goal_gan`
+    plr: PLRSettings | None = None  # Point Mass only: the other presets refuse `plr`
 
 
 # --- Point Mass (ALGORITHM.md 3.2) ---------------------------------------------------------------
@@ -257,6 +269,7 @@ POINT_MASS = Preset(
                       initial_mean=(0.0, 4.25), initial_std=(2.0, 1.875), std_lower_bound=(0.2, 0.1875)),
     log_target=point_mass_log_target,
     goal_gan=GoalGANSettings(noise_level=0.1, fit_rate=200, p_old=0.2),
+    plr=PLRSettings(replay_rate=0.85, buffer_size=100, beta=0.45, rho=0.15),
 )
 
 # --- Stump Tracks (TeachMyAgent's parametric continuous stump tracks; ALGORITHM.md 4) -------------

@@ -18,6 +18,7 @@ from teacher_service.curricula.switches import (
     CPDRLSwitches,
     CurrotSwitches,
     GoalGANSwitches,
+    PLRSwitches,
     SPRLSwitches,
     Switches,
 )
@@ -30,6 +31,7 @@ register("acl", ACLSwitches, "teacher_service.curricula.acl:make_acl")
 register("alp_gmm", ALPGMMSwitches, "teacher_service.curricula.alp_gmm:make_alp_gmm")
 register("sprl", SPRLSwitches, "teacher_service.curricula.sprl:make_sprl")
 register("goal_gan", GoalGANSwitches, "teacher_service.curricula.goal_gan:make_goal_gan")
+register("plr", PLRSwitches, "teacher_service.curricula.plr:make_plr")
 register("sequence", Switches, "teacher_service.curricula.baselines:make_sequence", offered=False)  # delivery tests
 
 __all__ = ["CURRICULA", "Curriculum", "make_curriculum", "offered_curricula", "registered", "resolve_switches"]

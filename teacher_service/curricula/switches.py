@@ -19,6 +19,7 @@ from protocol.presets import (
     CPDRLSettings,
     CurrotSettings,
     GoalGANSettings,
+    PLRSettings,
     Preset,
     SPRLSettings,
 )
@@ -293,6 +294,38 @@ class GoalGANSwitches(Switches):
 
     def goal_gan_settings(self) -> GoalGANSettings:
         return GoalGANSettings(**{f.name: getattr(self, f.name) for f in fields(GoalGANSettings)})
+
+
+@dataclass(frozen=True)
+class PLRSwitches(Switches):
+    """PLR (docs/ALGORITHM_BASELINES.md): the fields of protocol.presets.PLRSettings. A preset without
+    them refuses the method by name."""
+
+    replay_rate: float
+    """Probability of replaying a buffered level (once the buffer holds one); else a new uniform level."""
+    buffer_size: int
+    """Levels the buffer keeps; when full, a new level replaces the lowest-scoring one if it scores higher."""
+    beta: float
+    """Temperature of the rank prioritisation, P(level) ~ (1 / rank) ** (1 / beta)."""
+    rho: float
+    """Share of the staleness distribution in the replay distribution."""
+
+    @classmethod
+    def defaults(cls, preset: Preset) -> dict[str, Any]:
+        return _preset_settings(preset, "plr", "PLR")
+
+    def out_of_range(self) -> Iterator[tuple[str, str]]:
+        if not 0 <= self.replay_rate <= 1:
+            yield "replay_rate", f"must be between 0 and 1, not {self.replay_rate}"
+        if self.buffer_size < 1:
+            yield "buffer_size", f"must be at least 1, not {self.buffer_size}"
+        if not (math.isfinite(self.beta) and self.beta > 0):
+            yield "beta", f"must be finite and above 0, not {self.beta}"
+        if not 0 <= self.rho <= 1:
+            yield "rho", f"must be between 0 and 1, not {self.rho}"
+
+    def plr_settings(self) -> PLRSettings:
+        return PLRSettings(**{f.name: getattr(self, f.name) for f in fields(PLRSettings)})
 
 
 @dataclass(frozen=True)

@@ -185,7 +185,7 @@ def test_the_test_only_curriculum_is_never_offered_nor_accepted_in_a_users_job()
     from teacher_service.curricula import offered_curricula
 
     offered = offered_curricula()
-    assert {"acl", "alp_gmm", "cp_drl", "currot", "default", "random", "sprl"} <= set(offered)
+    assert {"acl", "alp_gmm", "cp_drl", "currot", "default", "plr", "random", "sprl"} <= set(offered)
     assert "sequence" not in offered
     assert offered == sorted(offered)
     assert JobConfig.from_dict({"methods": ["sequence"]}).methods == ["sequence"]  # tests build such jobs

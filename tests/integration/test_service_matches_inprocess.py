@@ -34,8 +34,9 @@ GOAL_GAN_SHRUNK = {"fit_rate": 4, "gan_iters": 5, "pretrain_samples": 100, "pret
 
 
 def test_issue_12_curricula_equal_inprocess_through_one_teacher(tmp_path):
-    """ACL, ALP-GMM, GoalGAN and SPRL served side by side by one teacher: every report's state hash as in-process."""
-    job = tiny_job(tmp_path, methods=["acl", "alp_gmm", "goal_gan", "sprl"], epochs=6,
+    """ACL, ALP-GMM, GoalGAN, SPRL and PLR served side by side by one teacher: every report's state hash as
+    in-process (PLR's scores hold the learner's value estimates: the worker's equal the in-process learner's)."""
+    job = tiny_job(tmp_path, methods=["acl", "alp_gmm", "goal_gan", "sprl", "plr"], epochs=6,
                    curriculum={"alp_gmm": {"fit_rate": 10}, "goal_gan": GOAL_GAN_SHRUNK,
                                "sprl": {"episodes_per_update": 10}})
     endpoint = free_endpoint()
@@ -51,6 +52,6 @@ def test_issue_12_curricula_equal_inprocess_through_one_teacher(tmp_path):
                                       window=spec.window, curriculum_options=spec.curriculum)
         assert service == [row["state_hash"] for row in record.updates], spec.method
         compared[spec.method] = len(service)
-    assert compared["alp_gmm"] >= 5 and compared["acl"] >= 1, compared
+    assert compared["alp_gmm"] >= 5 and compared["acl"] >= 1 and compared["plr"] >= 1, compared
     assert compared["goal_gan"] >= 5, compared
     assert compared["sprl"] >= 5, compared
