@@ -23,7 +23,7 @@ class Curriculum(ABC):
 
     version: int = 0
     signals: tuple[str, ...] = ()
-    """Learner signals it needs with every episode (e.g. PLR's value estimates); the built-in ones none."""
+    """Learner signals it needs with every episode (PLR: its value estimates); most need none."""
 
     @property
     def reports(self) -> int:
