@@ -235,8 +235,6 @@ class ACL(Curriculum):
         self._metrics = dict(state["metrics"])
 
 
-def make_acl(preset: Preset, seed: int, switches: ACLSwitches | None = None) -> ACL:
-    """`switches` come checked from the registry; None (a direct call): the preset's, or its refusal."""
-    if switches is None:
-        switches = ACLSwitches.resolve(preset, {}, "curriculum.acl")
-    return ACL(preset, switches.acl_settings(), seed)
+def make_acl(preset: Preset, seed: int, switches: ACLSwitches) -> ACL:
+    """`switches` come checked from the registry (teacher_service.curricula.make_curriculum)."""
+    return ACL(preset, switches.settings(preset), seed)

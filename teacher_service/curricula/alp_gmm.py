@@ -250,8 +250,6 @@ class ALPGMM(Curriculum):
         self._metrics = dict(state["metrics"])
 
 
-def make_alp_gmm(preset: Preset, seed: int, switches: ALPGMMSwitches | None = None) -> ALPGMM:
-    """`switches` come checked from the registry; None (a direct call): the preset's, or its refusal."""
-    if switches is None:
-        switches = ALPGMMSwitches.resolve(preset, {}, "curriculum.alp_gmm")
-    return ALPGMM(preset, switches.alp_gmm_settings(), seed)
+def make_alp_gmm(preset: Preset, seed: int, switches: ALPGMMSwitches) -> ALPGMM:
+    """`switches` come checked from the registry (teacher_service.curricula.make_curriculum)."""
+    return ALPGMM(preset, switches.settings(preset), seed)

@@ -385,8 +385,6 @@ class GoalGAN(Curriculum):
         self._metrics = dict(state["metrics"])
 
 
-def make_goal_gan(preset: Preset, seed: int, switches: GoalGANSwitches | None = None) -> GoalGAN:
-    """`switches` come checked from the registry; None (a direct call): the preset's, or its refusal."""
-    if switches is None:
-        switches = GoalGANSwitches.resolve(preset, {}, "curriculum.goal_gan")
-    return GoalGAN(preset, switches.goal_gan_settings(), seed)
+def make_goal_gan(preset: Preset, seed: int, switches: GoalGANSwitches) -> GoalGAN:
+    """`switches` come checked from the registry (teacher_service.curricula.make_curriculum)."""
+    return GoalGAN(preset, switches.settings(preset), seed)

@@ -252,8 +252,6 @@ class PLR(Curriculum):
         self._metrics = dict(state["metrics"])
 
 
-def make_plr(preset: Preset, seed: int, switches: PLRSwitches | None = None) -> PLR:
-    """`switches` come checked from the registry; None (a direct call): the preset's, or its refusal."""
-    if switches is None:
-        switches = PLRSwitches.resolve(preset, {}, "curriculum.plr")
-    return PLR(preset, switches.plr_settings(), seed)
+def make_plr(preset: Preset, seed: int, switches: PLRSwitches) -> PLR:
+    """`switches` come checked from the registry (teacher_service.curricula.make_curriculum)."""
+    return PLR(preset, switches.settings(preset), seed)

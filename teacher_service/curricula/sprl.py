@@ -332,8 +332,6 @@ class SPRL(Curriculum):
         self._metrics = dict(state["metrics"])
 
 
-def make_sprl(preset: Preset, seed: int, switches: SPRLSwitches | None = None) -> SPRL:
-    """`switches` come checked from the registry; None (a direct call): the preset's, or its refusal."""
-    if switches is None:
-        switches = SPRLSwitches.resolve(preset, {}, "curriculum.sprl")
-    return SPRL(preset, switches.sprl_settings(preset), seed)
+def make_sprl(preset: Preset, seed: int, switches: SPRLSwitches) -> SPRL:
+    """`switches` come checked from the registry (teacher_service.curricula.make_curriculum)."""
+    return SPRL(preset, switches.settings(preset), seed)

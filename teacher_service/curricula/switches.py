@@ -14,14 +14,9 @@ from typing import Any, Literal, Self, get_args, get_origin, get_type_hints
 
 from protocol.presets import (
     PRESETS,
-    ACLSettings,
-    ALPGMMSettings,
     CPDRLSettings,
     CurrotSettings,
-    GoalGANSettings,
-    PLRSettings,
     Preset,
-    SPRLSettings,
 )
 
 COMPONENTS = ("state", "action", "transition", "reward")  # of causal misalignment, one weight each
@@ -159,7 +154,34 @@ class CPDRLSwitches(CurrotSwitches):
 
 
 @dataclass(frozen=True)
-class ACLSwitches(Switches):
+class PresetMethodSwitches(Switches):
+    """Switches of a method whose settings live on the preset (`Preset.<attribute>`, e.g. POINT_MASS.acl):
+    they default to those settings, and a preset without them refuses the method by name. Each switch is
+    a field of the settings; settings fields that are not switches (SPRL's vectors) stay the preset's.
+
+    A subclass names its preset field and its label: `class ACLSwitches(PresetMethodSwitches,
+    attribute="acl", label="ACL")`."""
+
+    def __init_subclass__(cls, attribute: str = "", label: str = "", **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.attribute, cls.label = attribute, label
+
+    @classmethod
+    def defaults(cls, preset: Preset) -> dict[str, Any]:
+        settings = getattr(preset, cls.attribute)
+        if settings is None:
+            having = ", ".join(p.name for p in PRESETS.values() if getattr(p, cls.attribute) is not None)
+            raise ValueError(f"curriculum {cls.attribute!r} is not offered on preset {preset.name!r}: it has no "
+                             f"{cls.label} settings (Preset.{cls.attribute}); presets with them: {having}")
+        return {f.name: getattr(settings, f.name) for f in fields(cls)}
+
+    def settings(self, preset: Preset) -> Any:
+        """The preset's settings of this method with these switches on top."""
+        return replace(getattr(preset, self.attribute), **{f.name: getattr(self, f.name) for f in fields(self)})
+
+
+@dataclass(frozen=True)
+class ACLSwitches(PresetMethodSwitches, attribute="acl", label="ACL"):
     """ACL (docs/ALGORITHM_BASELINES.md): the fields of protocol.presets.ACLSettings. A preset without
     them refuses the method by name."""
 
@@ -177,10 +199,6 @@ class ACLSwitches(Switches):
     return_kind: Literal["discounted", "undiscounted"]
     """The return R of an arm's progress |R - the arm's last R|."""
 
-    @classmethod
-    def defaults(cls, preset: Preset) -> dict[str, Any]:
-        return _preset_settings(preset, "acl", "ACL")
-
     def out_of_range(self) -> Iterator[tuple[str, str]]:
         if not 1 <= self.bins <= MAX_ACL_BINS:
             yield "bins", f"must be at least 1 and at most {MAX_ACL_BINS}, not {self.bins}"
@@ -191,12 +209,10 @@ class ACLSwitches(Switches):
         if self.norm_hist_len < 1:
             yield "norm_hist_len", f"must be at least 1, not {self.norm_hist_len}"
 
-    def acl_settings(self) -> ACLSettings:
-        return ACLSettings(**{f.name: getattr(self, f.name) for f in fields(ACLSettings)})
 
 
 @dataclass(frozen=True)
-class ALPGMMSwitches(Switches):
+class ALPGMMSwitches(PresetMethodSwitches, attribute="alp_gmm", label="ALP-GMM"):
     """ALP-GMM (docs/ALGORITHM_BASELINES.md): the fields of protocol.presets.ALPGMMSettings. A preset
     without them refuses the method by name."""
 
@@ -219,10 +235,6 @@ class ALPGMMSwitches(Switches):
     return_kind: Literal["discounted", "undiscounted"]
     """The return R of ALP = |R - R of the nearest earlier task|."""
 
-    @classmethod
-    def defaults(cls, preset: Preset) -> dict[str, Any]:
-        return _preset_settings(preset, "alp_gmm", "ALP-GMM")
-
     def out_of_range(self) -> Iterator[tuple[str, str]]:
         if not 0 <= self.random_task_ratio <= 1:
             yield "random_task_ratio", f"must be between 0 and 1, not {self.random_task_ratio}"
@@ -235,12 +247,10 @@ class ALPGMMSwitches(Switches):
         if self.fit_rate < self.max_components:  # a GMM of k components is fitted to at least k points
             yield "fit_rate", f"must be at least max_components ({self.max_components}), not {self.fit_rate}"
 
-    def alp_gmm_settings(self) -> ALPGMMSettings:
-        return ALPGMMSettings(**{f.name: getattr(self, f.name) for f in fields(ALPGMMSettings)})
 
 
 @dataclass(frozen=True)
-class GoalGANSwitches(Switches):
+class GoalGANSwitches(PresetMethodSwitches, attribute="goal_gan", label="GoalGAN"):
     """GoalGAN (docs/ALGORITHM_BASELINES.md): the fields of protocol.presets.GoalGANSettings. A preset
     without them refuses the method by name."""
 
@@ -269,10 +279,6 @@ class GoalGANSwitches(Switches):
     learning_rate: float
     """RMSprop's step size, generator and discriminator."""
 
-    @classmethod
-    def defaults(cls, preset: Preset) -> dict[str, Any]:
-        return _preset_settings(preset, "goal_gan", "GoalGAN")
-
     def out_of_range(self) -> Iterator[tuple[str, str]]:
         if not (math.isfinite(self.noise_level) and self.noise_level >= 0):
             yield "noise_level", f"must be finite and at least 0, not {self.noise_level}"
@@ -292,12 +298,10 @@ class GoalGANSwitches(Switches):
         if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
             yield "learning_rate", f"must be finite and above 0, not {self.learning_rate}"
 
-    def goal_gan_settings(self) -> GoalGANSettings:
-        return GoalGANSettings(**{f.name: getattr(self, f.name) for f in fields(GoalGANSettings)})
 
 
 @dataclass(frozen=True)
-class PLRSwitches(Switches):
+class PLRSwitches(PresetMethodSwitches, attribute="plr", label="PLR"):
     """PLR (docs/ALGORITHM_BASELINES.md): the fields of protocol.presets.PLRSettings. A preset without
     them refuses the method by name."""
 
@@ -310,10 +314,6 @@ class PLRSwitches(Switches):
     rho: float
     """Share of the staleness distribution in the replay distribution."""
 
-    @classmethod
-    def defaults(cls, preset: Preset) -> dict[str, Any]:
-        return _preset_settings(preset, "plr", "PLR")
-
     def out_of_range(self) -> Iterator[tuple[str, str]]:
         if not 0 <= self.replay_rate <= 1:
             yield "replay_rate", f"must be between 0 and 1, not {self.replay_rate}"
@@ -324,12 +324,10 @@ class PLRSwitches(Switches):
         if not 0 <= self.rho <= 1:
             yield "rho", f"must be between 0 and 1, not {self.rho}"
 
-    def plr_settings(self) -> PLRSettings:
-        return PLRSettings(**{f.name: getattr(self, f.name) for f in fields(PLRSettings)})
 
 
 @dataclass(frozen=True)
-class SPRLSwitches(Switches):
+class SPRLSwitches(PresetMethodSwitches, attribute="sprl", label="SPRL"):
     """SPRL (docs/ALGORITHM_BASELINES.md): the scalar fields of protocol.presets.SPRLSettings; its vectors
     (initial mean and std, std lower bound) stay the preset's. A preset without them refuses the method by
     name."""
@@ -347,11 +345,6 @@ class SPRLSwitches(Switches):
     return_kind: Literal["discounted", "undiscounted"]
     """Which return of an episode the batch carries."""
 
-    @classmethod
-    def defaults(cls, preset: Preset) -> dict[str, Any]:
-        settings = _preset_settings(preset, "sprl", "SPRL")
-        return {f.name: settings[f.name] for f in fields(cls)}
-
     def out_of_range(self) -> Iterator[tuple[str, str]]:
         if not math.isfinite(self.delta):
             yield "delta", f"must be finite, not {self.delta}"
@@ -363,21 +356,6 @@ class SPRLSwitches(Switches):
             if getattr(self, key) < 1:
                 yield key, f"must be at least 1, not {getattr(self, key)}"
 
-    def sprl_settings(self, preset: Preset) -> SPRLSettings:
-        """The preset's settings with these switches on top."""
-        assert preset.sprl is not None  # defaults() refused the preset otherwise
-        return replace(preset.sprl, **{f.name: getattr(self, f.name) for f in fields(self)})
-
-
-def _preset_settings(preset: Preset, attribute: str, label: str) -> dict[str, Any]:
-    """A method's settings on `preset` (the field `attribute` of Preset) as switches; a preset without
-    them refuses the method, named as registered (`attribute`), with the presets that have them."""
-    settings = getattr(preset, attribute)
-    if settings is None:
-        having = ", ".join(p.name for p in PRESETS.values() if getattr(p, attribute) is not None)
-        raise ValueError(f"curriculum {attribute!r} is not offered on preset {preset.name!r}: it has no {label} "
-                         f"settings (Preset.{attribute}); presets with them: {having}")
-    return asdict(settings)
 
 
 def _checked(key: str, value: Any, kind: Any) -> Any:

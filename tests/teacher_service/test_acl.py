@@ -206,7 +206,7 @@ def test_bad_switches_are_refused_when_the_job_is_loaded(key, value, expected):
 
 def test_the_switches_are_the_fields_of_the_presets_acl_settings():
     assert {f.name for f in fields(ACLSwitches)} == {f.name for f in fields(ACLSettings)}
-    assert resolve_switches("acl", POINT_MASS, {}).acl_settings() == POINT_MASS.acl
+    assert resolve_switches("acl", POINT_MASS, {}).settings(POINT_MASS) == POINT_MASS.acl
     assert POINT_MASS.acl == ACLSettings(bins=50, eta=0.025, eps=0.2, norm_hist_len=2000,
                                          normalisation="history", return_kind="discounted")
     assert [name for name, preset in PRESETS.items() if preset.acl is not None] == ["point_mass"]

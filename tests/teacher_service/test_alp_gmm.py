@@ -219,7 +219,7 @@ def test_bad_switches_are_refused_when_the_job_is_loaded(key, value, expected):
 
 def test_the_switches_are_the_fields_of_the_presets_alp_gmm_settings():
     assert {f.name for f in fields(ALPGMMSwitches)} == {f.name for f in fields(ALPGMMSettings)}
-    assert resolve_switches("alp_gmm", POINT_MASS, {}).alp_gmm_settings() == POINT_MASS.alp_gmm
+    assert resolve_switches("alp_gmm", POINT_MASS, {}).settings(POINT_MASS) == POINT_MASS.alp_gmm
     assert POINT_MASS.alp_gmm == ALPGMMSettings(  # point_mass_2d_experiment.py's AG_* (PPO), alp_gmm.py's defaults
         fit_rate=100, random_task_ratio=0.1, max_size=500, buffer_size=500, min_components=2, max_components=10,
         criterion="aic", em_inits=1, return_kind="discounted",

@@ -263,7 +263,7 @@ def test_bad_switches_are_refused_when_the_job_is_loaded(key, value, expected):
 
 def test_the_switches_are_the_fields_of_the_presets_goal_gan_settings():
     assert {f.name for f in fields(GoalGANSwitches)} == {f.name for f in fields(GoalGANSettings)}
-    assert resolve_switches("goal_gan", POINT_MASS, {}).goal_gan_settings() == POINT_MASS.goal_gan
+    assert resolve_switches("goal_gan", POINT_MASS, {}).settings(POINT_MASS) == POINT_MASS.goal_gan
     assert POINT_MASS.goal_gan == GoalGANSettings(  # point_mass_2d_experiment.py's GG_* (PPO) and call, gan.py's
         noise_level=0.1, fit_rate=200, p_old=0.2, n_rollouts=2, goid_lb=0.25, goid_ub=0.75, success_distance=0.01,
         pretrain_samples=1000, pretrain_iters=500, gan_iters=250, batch_size=64, learning_rate=1e-3,

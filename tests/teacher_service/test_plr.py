@@ -231,6 +231,6 @@ def test_bad_switches_are_refused_when_the_job_is_loaded(key, value, expected):
 
 def test_the_switches_are_the_fields_of_the_presets_plr_settings():
     assert {f.name for f in fields(PLRSwitches)} == {f.name for f in fields(PLRSettings)}
-    assert resolve_switches("plr", POINT_MASS, {}).plr_settings() == POINT_MASS.plr
+    assert resolve_switches("plr", POINT_MASS, {}).settings(POINT_MASS) == POINT_MASS.plr
     assert POINT_MASS.plr == PLRSettings(replay_rate=0.85, buffer_size=100, beta=0.45, rho=0.15)
     assert [name for name, preset in PRESETS.items() if preset.plr is not None] == ["point_mass"]

@@ -254,7 +254,7 @@ def test_bad_switches_are_refused_when_the_job_is_loaded(key, value, expected):
 def test_the_switches_are_the_scalar_fields_of_the_presets_sprl_settings():
     vectors = {"initial_mean", "initial_std", "std_lower_bound"}
     assert {f.name for f in fields(SPRLSwitches)} == {f.name for f in fields(SPRLSettings)} - vectors
-    assert resolve_switches("sprl", POINT_MASS, {}).sprl_settings(POINT_MASS) == POINT_MASS.sprl
+    assert resolve_switches("sprl", POINT_MASS, {}).settings(POINT_MASS) == POINT_MASS.sprl
     assert POINT_MASS.sprl == SPRLSettings(  # point_mass_2d_experiment.py (currot and the CP-DRL fork)
         delta=4.0, kl_epsilon=0.25, kl_threshold=8000.0, episodes_per_update=40, initial_mean=(0.0, 4.25),
         initial_std=(2.0, 1.875), std_lower_bound=(0.2, 0.1875), kl_samples=1000, return_kind="discounted",
