@@ -42,6 +42,27 @@ def default_worker_id(run_id: str) -> str:
     return f"{host}-{run_id}"[-64:].lstrip("-._") or run_id
 
 
+def say_hello(
+    zenoh_session: zenoh.Session, keys: RunKeys, session: StudentSession, limits: Limits
+) -> tuple[bool, Sends | None]:
+    """One Hello: (whether a teacher answered, the session's sends once joined). A final refusal, or an
+    answer this side cannot read, raises WorkerRefused."""
+    payload = to_bytes(session.hello())
+    for reply in zenoh_session.get(keys.hello, payload=payload, timeout=HELLO_TIMEOUT_S):
+        if reply.ok is None:
+            reason = reply.err.payload.to_bytes().decode(errors="replace")
+            raise WorkerRefused("bad_hello", f"teacher refused run {keys.run_id}: {reason}")
+        try:
+            welcome = from_bytes(reply.ok.payload.to_bytes(), "welcome", limits)
+        except ProtocolError as error:  # e.g. a teacher speaking another protocol version
+            raise WorkerRefused(
+                "protocol_version" if error.reason_code == "bad_version" else "bad_hello",
+                f"cannot understand the teacher of run {keys.run_id}: {error}",
+            ) from None
+        return True, session.welcome(welcome, time.monotonic())
+    return False, None
+
+
 class TeacherConnection:
     def __init__(
         self, session: zenoh.Session, namespace: str, run_id: str, preset: str, spool_dir: Path,
@@ -82,7 +103,7 @@ class TeacherConnection:
             self._claim_worker_id(deadline)
         last_reason = "no teacher answered"
         while time.monotonic() < deadline:
-            answered, sends = self._hello()
+            answered, sends = say_hello(self.zenoh, self.keys, self.session, self.limits)
             if sends is not None:
                 self._send(sends)
                 log.info("joined run %s as %s", self.keys.run_id, self.worker_id)
@@ -106,23 +127,6 @@ class TeacherConnection:
                 )
             time.sleep(0.5)
         self.token = self.zenoh.liveliness().declare_token(key)
-
-    def _hello(self) -> tuple[bool, Sends | None]:
-        """One Hello: (whether a teacher answered, the session's sends once joined)."""
-        payload = to_bytes(self.session.hello())
-        for reply in self.zenoh.get(self.keys.hello, payload=payload, timeout=HELLO_TIMEOUT_S):
-            if reply.ok is None:
-                reason = reply.err.payload.to_bytes().decode(errors="replace")
-                raise WorkerRefused("bad_hello", f"teacher refused run {self.keys.run_id}: {reason}")
-            try:
-                welcome = from_bytes(reply.ok.payload.to_bytes(), "welcome", self.limits)
-            except ProtocolError as error:  # e.g. a teacher speaking another protocol version
-                raise WorkerRefused(
-                    "protocol_version" if error.reason_code == "bad_version" else "bad_hello",
-                    f"cannot understand the teacher of run {self.keys.run_id}: {error}",
-                ) from None
-            return True, self.session.welcome(welcome, time.monotonic())
-        return False, None
 
     def restore_spool(self) -> int:
         """After a crash: send again the spooled episodes the teacher has not acknowledged."""

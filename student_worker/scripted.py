@@ -16,8 +16,9 @@ import zenoh
 from protocol.codec import ProtocolError
 from protocol.episode import Episode
 from protocol.keys import RunKeys
-from protocol.messages import from_bytes, limits_for, to_bytes
+from protocol.messages import from_bytes, limits_for
 from protocol.presets import get_preset
+from student_worker.connection import say_hello
 from student_worker.session import StudentSession
 
 BLOCK, RELIABLE = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
@@ -83,12 +84,7 @@ class ScriptedStudent:
         for run_id, keys in self.keys.items():
             session = self.sessions[run_id]
             deadline = time.monotonic() + timeout_s
-            while True:
-                replies = list(self.zenoh.get(keys.hello, payload=to_bytes(session.hello()), timeout=2.0))
-                if replies and replies[0].ok is not None:
-                    welcome = from_bytes(replies[0].ok.payload.to_bytes(), "welcome", self.limits)
-                    if session.welcome(welcome, time.monotonic()) is not None:
-                        break
+            while say_hello(self.zenoh, keys, session, self.limits)[1] is None:
                 if time.monotonic() > deadline:
                     raise TimeoutError(f"{run_id}: no welcome")
                 time.sleep(0.2)
