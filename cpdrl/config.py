@@ -30,7 +30,7 @@ class JobConfig:
     """Environment preset (protocol.presets): context space, samplers, curriculum and learner settings."""
     methods: list[str] = field(default_factory=lambda: ["cp_drl", "currot"])
     """Curricula to run, by registry name: cp_drl, currot, random, default; on Point Mass also acl, alp_gmm,
-    sprl, goal_gan, plr."""
+    sprl, goal_gan, plr, vds."""
     seeds: list[int] = field(default_factory=lambda: [1])
     """One run per (method, seed); all of a run's randomness derives from its seed."""
     epochs: int = 40

@@ -74,6 +74,6 @@ def run_in_process(
         record.evaluations.append({"epoch": epoch, "env_steps": env_steps, "return": float(np.mean(returns))})
 
     student = Student(preset, seed, recording(next_context, on_episode, preset.gamma), on_evaluation,
-                      total_epochs=epochs, signals=curriculum.signals)
+                      total_epochs=epochs, signals=curriculum.signals, policy=curriculum.needs_policy)
     student.train(epochs)
     return record, curriculum, student

@@ -5,6 +5,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from protocol.policy import PolicySnapshot
+
 
 @dataclass
 class Episode:
@@ -25,6 +27,8 @@ class Episode:
     success: bool
     # Learner signals a curriculum asked for, one value per step (e.g. PLR's V(s_t)); most need none.
     signals: dict[str, np.ndarray] = field(default_factory=dict)
+    # The learner's policy when it changed since the worker's last episode (VDS asks for it); else None.
+    policy: PolicySnapshot | None = None
 
     @property
     def length(self) -> int:

@@ -17,6 +17,7 @@ import numpy as np
 from protocol.codec import ProtocolError, decode, encode
 from protocol.episode import Episode
 from protocol.keys import MAX_NAME_LEN, check_name
+from protocol.policy import ACTIVATIONS, MAX_POLICY_LAYERS, MAX_POLICY_PARAMETERS, MAX_POLICY_WIDTH, PolicySnapshot
 from protocol.presets import PRESETS, Preset
 
 __all__ = [
@@ -25,7 +26,7 @@ __all__ = [
     "to_bytes", "from_bytes", "REFUSALS", "RETRYABLE_REFUSALS", "MAX_SIGNALS",
 ]
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 SMALL_MESSAGE_BYTES = 64 * 1024
 MAX_TEXT_LEN = 256
 MAX_SIGNALS = 4  # learner signals per episode (e.g. PLR's value estimates), each one float per step
@@ -35,6 +36,7 @@ REFUSALS = ("busy", "unknown_run", "run_failed", "protocol_version", "wrong_pres
 RETRYABLE_REFUSALS = ("busy",)
 INT64_MAX = 2**63 - 1
 F64 = (np.dtype("<f8"),)
+F32 = (np.dtype("<f4"),)
 FLOAT = (np.dtype("<f8"), np.dtype("<f4"))  # trajectories keep the student's dtype (often float32)
 I64 = (np.dtype("<i8"),)
 BOOL = (np.dtype("|b1"),)
@@ -171,6 +173,68 @@ class SignalMap:
         return {name: per_step.wire(array) for name, array in value.items()}
 
 
+class PolicySpec:
+    """A learner's diagonal-Gaussian MLP policy (protocol.policy.PolicySnapshot) or nil, in float32: its
+    layers chain from the observation ([s + d] with the context in the observation, else [s]) to the
+    action [a], at most MAX_POLICY_LAYERS layers of at most MAX_POLICY_WIDTH outputs."""
+
+    FIELDS = ("weights", "biases", "activation", "log_std", "action_low", "action_high")
+
+    def check(self, value: Any, path: str, ctx: _Checker) -> PolicySnapshot | None:
+        if value is None:
+            return None
+        if not isinstance(value, dict) or set(value) != set(self.FIELDS):
+            raise ProtocolError(path, f"expected nil or a map of exactly {list(self.FIELDS)}")
+        weights, biases = value["weights"], value["biases"]
+        if not isinstance(weights, list) or not 1 <= len(weights) <= MAX_POLICY_LAYERS:
+            raise ProtocolError(f"{path}.weights", f"expected a list of 1 to {MAX_POLICY_LAYERS} layers")
+        if not isinstance(biases, list) or len(biases) != len(weights):
+            raise ProtocolError(f"{path}.biases", f"expected a list of {len(weights)} biases, one per layer")
+        if value["activation"] not in ACTIVATIONS:
+            raise ProtocolError(f"{path}.activation", f"{str(value['activation'])[:64]!r} is not one of "
+                                f"{list(ACTIVATIONS)}")
+        width = ctx.fixed["s"] + (ctx.fixed["d"] if ctx.preset.context_in_observation else 0)
+        total = 0
+        for i, (w, b) in enumerate(zip(weights, biases)):
+            rows = ctx.fixed["a"] if i == len(weights) - 1 else None
+            self._layer(w, b, f"{path}.weights[{i}]", f"{path}.biases[{i}]", width, rows)
+            width = w.shape[0]
+            total += w.size + b.size
+        if total > MAX_POLICY_PARAMETERS:
+            raise ProtocolError(f"{path}.weights", f"{total} parameters, more than {MAX_POLICY_PARAMETERS}")
+        for name in ("log_std", "action_low", "action_high"):
+            Array(F32, ("a",), finite=True).check(value[name], f"{path}.{name}", ctx)
+        if (value["action_low"] > value["action_high"]).any():
+            raise ProtocolError(f"{path}.action_low", "exceeds action_high")
+        return PolicySnapshot(**value)
+
+    @staticmethod
+    def _layer(w: Any, b: Any, w_path: str, b_path: str, inputs: int, rows: int | None) -> None:
+        for array, array_path, ndim in ((w, w_path, 2), (b, b_path, 1)):
+            if not isinstance(array, np.ndarray) or array.ndim != ndim:
+                raise ProtocolError(array_path, f"expected a {ndim}-d array", "bad_shape")
+            if array.dtype not in F32:
+                raise ProtocolError(array_path, f"dtype {array.dtype} where float32 is required", "bad_dtype")
+            if not np.isfinite(array).all():
+                raise ProtocolError(array_path, "contains NaN or inf", "not_finite")
+        if w.shape[1] != inputs or not 1 <= w.shape[0] <= MAX_POLICY_WIDTH:
+            raise ProtocolError(w_path, f"shape {list(w.shape)}: needs {inputs} inputs and 1 to "
+                                f"{MAX_POLICY_WIDTH} outputs", "bad_shape")
+        if rows is not None and w.shape[0] != rows:
+            raise ProtocolError(w_path, f"shape {list(w.shape)}: the last layer must give the {rows} actions",
+                                "bad_shape")
+        if b.shape != (w.shape[0],):
+            raise ProtocolError(b_path, f"shape {list(b.shape)} where {[w.shape[0]]} is required", "bad_shape")
+
+    def wire(self, value: Any) -> Any:
+        if value is None:
+            return None
+        arrays = Array(F32, ("a",))  # a learner's float64 weights go as float32, as SB3 keeps them
+        return {"weights": [arrays.wire(w) for w in value.weights], "biases": [arrays.wire(b) for b in value.biases],
+                "activation": value.activation, "log_std": arrays.wire(value.log_std),
+                "action_low": arrays.wire(value.action_low), "action_high": arrays.wire(value.action_high)}
+
+
 class ConfigMap:
     """A flat str -> primitive map (str, int, float, bool): the run's resolved configuration."""
 
@@ -270,7 +334,8 @@ class Hello:
 class Welcome:
     """Teacher -> worker (reply to Hello): accepted when `refusal` is "", else one of REFUSALS, with
     `reason` for people. last_acked_seq is -1 when nothing of this worker is acknowledged; `signals`
-    names the learner signals the run's curriculum needs with every episode."""
+    names the learner signals the run's curriculum needs with every episode, and `policy` says whether
+    it needs the learner's policy (sent with the first episode after each change)."""
 
     kind: ClassVar[str] = "welcome"
     run_id: str = _f(Name())
@@ -279,6 +344,7 @@ class Welcome:
     config: dict[str, Any] = _f(ConfigMap())
     last_acked_seq: int = _f(Int(minimum=-1))
     signals: list[str] = field(default_factory=list, metadata={"spec": NameList(MAX_SIGNALS)})
+    policy: bool = _f(Bool(), False)
     version: int = _version()
 
     @property
@@ -324,6 +390,7 @@ class EpisodeMessage:
     undiscounted_return: float = _f(Float())
     success: bool = _f(Bool())
     signals: dict[str, np.ndarray] = field(default_factory=dict, metadata={"spec": SignalMap()})
+    policy: PolicySnapshot | None = _f(PolicySpec(), None)  # the learner's, when it changed (VDS asks)
     version: int = _version()
 
     @classmethod
@@ -331,11 +398,13 @@ class EpisodeMessage:
                      distribution_version: int, episode: Episode) -> EpisodeMessage:
         return cls(run_id, worker_id, seq, context_id, distribution_version, episode.context, episode.states,
                    episode.actions, episode.rewards, episode.next_states, episode.dones,
-                   episode.discounted_return, episode.undiscounted_return, episode.success, dict(episode.signals))
+                   episode.discounted_return, episode.undiscounted_return, episode.success, dict(episode.signals),
+                   episode.policy)
 
     def to_episode(self) -> Episode:
         return Episode(self.context, self.states, self.actions, self.rewards, self.next_states, self.dones,
-                       self.discounted_return, self.undiscounted_return, self.success, dict(self.signals))
+                       self.discounted_return, self.undiscounted_return, self.success, dict(self.signals),
+                       self.policy)
 
 
 @dataclass(eq=False)
@@ -415,8 +484,13 @@ def _headroom(size: int) -> int:
     return int(size * 1.25) + 4096
 
 
+# The most a policy adds to an episode: every parameter in float32, and room for the arrays' headers.
+POLICY_BYTES = MAX_POLICY_PARAMETERS * 4 + 64 * 1024
+
+
 def limits_for(preset: Preset) -> Limits:
-    """Limits of a preset: episodes sized from a maximum-length episode, status from its particle count."""
+    """Limits of a preset: episodes sized from a maximum-length episode and the largest policy, status
+    from its particle count."""
     name, big = "x" * MAX_NAME_LEN, INT64_MAX
     t, s, a = preset.max_episode_steps, preset.state_dim, preset.action_dim
     signals = {f"{i}".rjust(MAX_NAME_LEN, "x"): np.zeros(t) for i in range(MAX_SIGNALS)}
@@ -426,7 +500,7 @@ def limits_for(preset: Preset) -> Limits:
     status = Status(name, big, big, big, big, 0.0, True,
                     np.tile(preset.context_space.lb, (preset.currot.n_particles, 1)), 0.0)
     max_bytes = dict.fromkeys(KINDS, SMALL_MESSAGE_BYTES)
-    max_bytes["episode"] = _headroom(len(to_bytes(episode)))
+    max_bytes["episode"] = _headroom(len(to_bytes(episode))) + POLICY_BYTES
     max_bytes["status"] = max(SMALL_MESSAGE_BYTES, _headroom(len(to_bytes(status))))
     return Limits(preset, max_bytes)
 

@@ -61,6 +61,7 @@ class ACLSettings:
     norm_hist_len: int  # the experiment passes it, exp3s.py never reads it: used by normalisation "window" only
     normalisation: str  # "history": min/max of every reward so far (exp3s.py); "window": of the last norm_hist_len
     return_kind: str  # the R of |R - the arm's last R|: the ACLWrapper passes the discounted return
+    report_every: int = 40  # episodes between metric reports (a version each): CURROT's n_update, rows line up
 
 
 @dataclass(frozen=True)
@@ -109,6 +110,29 @@ class PLRSettings:
     buffer_size: int  # levels kept; when full a new level replaces the lowest score if it scores higher
     beta: float  # temperature of the rank prioritisation: P ~ (1 / rank) ** (1 / beta) (PLR_BETA)
     rho: float  # share of the staleness distribution mixed into the replay distribution (PLR_RHO)
+    report_every: int = 40  # episodes between metric reports (a version each): CURROT's n_update, rows line up
+
+
+@dataclass(frozen=True)
+class VDSSettings:
+    """VDS (Zhang et al. 2020, Value Disagreement Sampling) as currot's point_mass_2d_experiment.py runs it:
+    its VDS_* constants, STEPS_PER_ITER and state_provider, the rest vds.py's defaults; the discount is the
+    preset's gamma (DISCOUNT_FACTOR) (docs/ALGORITHM_BASELINES.md, VDS); a preset without them refuses `vds`."""
+
+    n_q: int  # Q-functions in the ensemble (VDS_NQ)
+    learning_rate: float  # Adam's step size, the whole ensemble (VDS_LR)
+    n_epochs: int  # epochs of Q training per update (VDS_EPOCHS)
+    batches_per_epoch: int  # batches per epoch, each of size // batches_per_epoch + 1 per Q-function (VDS_BATCHES)
+    replay_size: int  # transitions the replay buffer keeps, the last ones (5 * STEPS_PER_ITER)
+    steps_per_update: int  # env steps between updates, due at the first episode end past each (STEPS_PER_ITER)
+    n_samples: int = 1000  # candidate contexts, uniform in the bounds, scored at each update
+    layers: tuple[int, ...] = (128, 128, 128)  # tanh hidden layers of each Q-function (net_arch)
+    # The state the candidates are scored in, before the context: the experiment's state_provider, [0, 0, -3, 0]
+    # (the goal's side, y = -3; the episodes start at [0, 0, 3, 0])
+    probe_state: tuple[float, ...] = (0.0, 0.0, -3.0, 0.0)
+    # False (the reference: SB3 1.3's done is true at the time limit, handle_timeout_termination=False) makes
+    # every episode's last transition terminal for the Q targets; True bootstraps a time-limit end
+    bootstrap_timeouts: bool = False
 
 
 @dataclass(frozen=True)
@@ -201,6 +225,7 @@ class Preset:
     log_target: Callable[[np.ndarray], np.ndarray] | None = None  # log-density of the target, [n, d] -> [n]
     goal_gan: GoalGANSettings | None = None  # Point Mass only: the other presets refuse `goal_gan`
     plr: PLRSettings | None = None  # Point Mass only: the other presets refuse `plr`
+    vds: VDSSettings | None = None  # Point Mass only: the other presets refuse `vds`
 
 
 # --- Point Mass (ALGORITHM.md 3.2) ---------------------------------------------------------------
@@ -270,6 +295,8 @@ POINT_MASS = Preset(
     log_target=point_mass_log_target,
     goal_gan=GoalGANSettings(noise_level=0.1, fit_rate=200, p_old=0.2),
     plr=PLRSettings(replay_rate=0.85, buffer_size=100, beta=0.45, rho=0.15),
+    vds=VDSSettings(n_q=5, learning_rate=1e-3, n_epochs=3, batches_per_epoch=20, replay_size=5 * 4096,
+                    steps_per_update=4096),
 )
 
 # --- Stump Tracks (TeachMyAgent's parametric continuous stump tracks; ALGORITHM.md 4) -------------

@@ -30,7 +30,7 @@ from protocol.presets import PRESETS, Preset
 from protocol.runspec import RunSpec
 from protocol.zenoh_config import DEFAULT_ENDPOINT, build_config, open_session
 from student_worker.connection import TeacherConnection
-from student_worker.contextual import ContextualRecorder, SignalHook
+from student_worker.contextual import ContextualRecorder, PolicyHook, SignalHook
 from student_worker.evaluation import Actor, EvaluationResult, evaluate_protocol
 
 _CONNECTED: set[tuple[str, str]] = set()  # (namespace, run_id) of this process's own wrappers
@@ -51,11 +51,14 @@ class TeacherContexts(ContextualRecorder):
     def __init__(
         self, env: gym.Env, run_id: str | None = None, connect: str | list[str] = DEFAULT_ENDPOINT, *,
         namespace: str = DEFAULT_NAMESPACE, preset: str | None = None, signals: SignalHook | None = None,
+        policy: PolicyHook | None = None,
         out: str | Path = "runs/client", worker_id: str | None = None, zenoh_config: str | None = None,
         join_timeout_s: float = 120.0, connection: TeacherConnection | None = None,
     ) -> None:
         """Join run `run_id` on the teacher at `connect` (or use a joined `connection`, as the SB3 worker
-        does). Episodes wait for their acknowledgement in `out`/<run_id>/student/."""
+        does). Episodes wait for their acknowledgement in `out`/<run_id>/student/. `signals` and `policy`
+        are used only when the run's curriculum asks for them (Welcome.signals, Welcome.policy); a run
+        that asks refuses to deal a context until they are given (or set later as .signals, .policy_hook)."""
         self._owned: zenoh.Session | None = None
         if connection is None:
             connection = self._connect(env, run_id, connect, namespace, preset, out, worker_id, zenoh_config,
@@ -74,6 +77,8 @@ class TeacherContexts(ContextualRecorder):
         super().__init__(env, self._next_context, self._report, self.preset.gamma)
         if signals is not None:
             self.signals = self._requested(signals)
+        if policy is not None and connection.session.needs_policy:
+            self.policy_hook = policy
 
     def _connect(
         self, env: gym.Env, run_id: str | None, connect: str | list[str], namespace: str, preset: str | None,
@@ -106,6 +111,15 @@ class TeacherContexts(ContextualRecorder):
                 "TeacherContexts used in a forked process: a Zenoh session does not survive fork. Create "
                 "the wrapped env in the process that steps it (a DummyVecEnv, or a spawned worker)."
             )
+        session = self.connection.session
+        if session.signals and self.signals is None:
+            raise ValueError(f"run {session.run_id}'s curriculum needs the learner signals {list(session.signals)} "
+                             "with every episode: give TeacherContexts signals=(episode, observations) -> {name: "
+                             "per-step values}")
+        if session.needs_policy and self.policy_hook is None:
+            raise ValueError(f"run {session.run_id}'s curriculum needs the learner's policy: give TeacherContexts "
+                             "policy=() -> protocol.policy.PolicySnapshot when it changed since the last call, "
+                             "else None")
         return self.connection.next_context()
 
     def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:

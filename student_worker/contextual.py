@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from protocol.episode import Episode, discounted_sum
+from protocol.policy import PolicySnapshot
 
 ContextSource = Callable[[], np.ndarray]
 EpisodeSink = Callable[[np.ndarray, Episode], None]
@@ -20,6 +21,8 @@ EnvWrapper = Callable[[gym.Env], gym.Env]  # wraps a preset's raw env into one w
 # (episode, observations o_0 .. o_T) -> {name: one float per step}: the learner signals a run's curriculum
 # asks for (Welcome.signals), e.g. the learner's value estimates of the episode's observations.
 SignalHook = Callable[[Episode, np.ndarray], dict[str, np.ndarray]]
+# () -> the learner's policy if it changed since the hook last gave it, else None (Welcome.policy: VDS).
+PolicyHook = Callable[[], PolicySnapshot | None]
 
 
 class ContextualRecorder(gym.Wrapper):
@@ -36,6 +39,7 @@ class ContextualRecorder(gym.Wrapper):
         self._next_context = next_context
         self._on_episode = on_episode
         self.signals: SignalHook | None = None  # attached to each finished episode before it is handed on
+        self.policy_hook: PolicyHook | None = None  # likewise
         self._gamma = gamma
         self._context = np.empty(0)
         self._state = np.empty(0)
@@ -77,6 +81,8 @@ class ContextualRecorder(gym.Wrapper):
                     name: np.asarray(values, dtype=np.float64)
                     for name, values in self.signals(episode, self.observations).items()
                 }
+            if self.policy_hook is not None:
+                episode.policy = self.policy_hook()
             self._on_episode(self._context, episode)
         return obs, reward, terminated, truncated, info
 

@@ -80,6 +80,7 @@ class StudentSession:
         self.resend_after_s = resend_after_s
         self.config: dict[str, Any] | None = None  # the run's resolved config, from the first Welcome
         self.signals: tuple[str, ...] = ()  # what the run's curriculum needs with every episode
+        self.needs_policy = False  # whether it takes the learner's policy (sent when it changed)
         self.joined = False
         self.teacher_lost = False
         self.seq = 0
@@ -108,6 +109,7 @@ class StudentSession:
                                 f"teacher refused run {self.run_id} ({welcome.refusal}): {welcome.reason}")
         self.config = dict(welcome.config)
         self.signals = tuple(welcome.signals)
+        self.needs_policy = welcome.policy
         self.seq = max(self.seq, welcome.last_acked_seq + 1)
         self.teacher_lost = False
         rejoined, self.joined = self.joined, True
@@ -188,6 +190,8 @@ class StudentSession:
                 f"run {self.run_id} needs the learner signals {sorted(self.signals)} with every episode; "
                 f"this one has {sorted(episode.signals)}"
             )
+        if episode.policy is not None and not self.needs_policy:
+            raise ValueError(f"run {self.run_id}'s curriculum takes no learner policy: send episodes without one")
         message = EpisodeMessage.from_episode(
             self.run_id, self.worker_id, self.seq, self.current.context_id, self.current.version, episode
         )

@@ -20,6 +20,7 @@ from protocol.presets import Preset
 from student_worker.contextual import EnvWrapper, SignalHook, TruncationAsTermination
 from student_worker.evaluation import EvaluationResult, evaluate_protocol
 from student_worker.learners import make_ppo, make_sac
+from student_worker.policy_export import on_change
 from student_worker.seeds import StudentSeeds
 
 EvaluationSink = Callable[[int, int, EvaluationResult], None]  # (epoch, env_steps, result)
@@ -78,10 +79,12 @@ class Student:
         *,
         total_epochs: int,
         signals: tuple[str, ...] = (),
+        policy: bool = False,
     ) -> None:
         """`wrap_env` turns the preset's env into one whose resets take dealt contexts and which reports
         every episode: contextual.recording(source, sink) in-process, a client.TeacherContexts in a worker.
-        `signals`: the learner signals the run's curriculum asks for with every episode (LEARNER_SIGNALS)."""
+        `signals`: the learner signals the run's curriculum asks for with every episode (LEARNER_SIGNALS);
+        `policy`: whether it asks for the learner's policy, sent with the first episode after each update."""
         if preset.learner not in LEARNERS:
             raise ValueError(f"preset {preset.name!r} asks for learner {preset.learner!r}; known: {sorted(LEARNERS)}")
         self.preset = preset
@@ -91,6 +94,8 @@ class Student:
         env: gym.Env = wrap_env(gym.make(preset.env_id))
         if signals:
             env.signals = self.signal_hook(signals)
+        if policy:
+            env.policy_hook = on_change(lambda: self.model)
         if preset.learner == "ppo" and not preset.ppo.bootstrap_timeouts:
             env = TruncationAsTermination(env)
         self.vec_env = DummyVecEnv([lambda: env])

@@ -48,6 +48,7 @@ class StudentWorker:
         self.student = Student(
             spec.resolved_preset(), spec.seed, lambda env: TeacherContexts(env, connection=self.connection),
             self.on_evaluation, total_epochs=spec.epochs, signals=self.connection.session.signals,
+            policy=self.connection.session.needs_policy,
         )
         resent = self.connection.restore_spool()
         if self.checkpoints.restore(self.student) or resent:

@@ -71,6 +71,7 @@ class RunSession:
         self.last_eval_epoch = 0
         self.evaluated_epochs: set[int] = set()
         self.signals = tuple(self.curriculum.signals)  # what every episode must carry for this curriculum
+        self.needs_policy = bool(self.curriculum.needs_policy)  # whether episodes may carry the learner's policy
 
     # -- workers ---------------------------------------------------------------------------------
 
@@ -90,7 +91,7 @@ class RunSession:
         self.counts["joins"] += 1
         self.next_seq.setdefault(worker_id, 0)
         welcome = Welcome(self.spec.run_id, "", "", self.spec.to_config(), self.next_seq[worker_id] - 1,
-                          list(self.signals))
+                          list(self.signals), self.needs_policy)
         return Outcome(welcome=welcome, contexts=sorted(self.outstanding.values(), key=lambda d: d.context_id))
 
     def worker_lost(self, worker_id: str) -> None:
@@ -109,6 +110,9 @@ class RunSession:
             return Outcome()
         if set(message.signals) != set(self.signals):
             self.counts["rejected_signals"] += 1  # a curriculum gets exactly the signals it asked for
+            return Outcome()
+        if message.policy is not None and not self.needs_policy:
+            self.counts["rejected_policy"] += 1  # a policy is large: only the curricula that use one get it
             return Outcome()
         expected = self.next_seq[worker]
         if message.seq < expected:

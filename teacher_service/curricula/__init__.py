@@ -21,6 +21,7 @@ from teacher_service.curricula.switches import (
     PLRSwitches,
     SPRLSwitches,
     Switches,
+    VDSSwitches,
 )
 
 register("cp_drl", CPDRLSwitches, "teacher_service.curricula.cp_drl:make_cp_drl")
@@ -32,6 +33,7 @@ register("alp_gmm", ALPGMMSwitches, "teacher_service.curricula.alp_gmm:make_alp_
 register("sprl", SPRLSwitches, "teacher_service.curricula.sprl:make_sprl")
 register("goal_gan", GoalGANSwitches, "teacher_service.curricula.goal_gan:make_goal_gan")
 register("plr", PLRSwitches, "teacher_service.curricula.plr:make_plr")
+register("vds", VDSSwitches, "teacher_service.curricula.vds:make_vds")
 register("sequence", Switches, "teacher_service.curricula.baselines:make_sequence", offered=False)  # delivery tests
 
 __all__ = ["CURRICULA", "Curriculum", "make_curriculum", "offered_curricula", "registered", "resolve_switches"]

@@ -19,9 +19,9 @@ keeps each dealt context's arm and the pi_i it was drawn with, keyed by its cont
 entries, part of the state), and `update` takes them out again: an episode credits the arm it came
 from, divided by the probability it was drawn with. At W = 1 this is the reference's rule exactly.
 
-`version` counts reports, not weight updates (the weights change at every episode): every n_update
-episodes of the preset (CURROT's update size, so the metric rows line up with CURROT's, as the fixed
-distributions do) it reports, and the service checkpoints at each version. `contexts_in_use`, what the
+`version` counts reports, not weight updates (the weights change at every episode): every report_every
+episodes (switch; default 40, CURROT's update size, so the metric rows line up with CURROT's, as the
+fixed distributions do) it reports, and the service checkpoints at each version. `contexts_in_use`, what the
 W2-to-target metric compares with the target, is a fresh sample of n_particles contexts (CURROT's
 particle count: the same size of sample on both sides of W2) from the current sampling distribution,
 drawn with the metric RNG at each report: the bandit's distribution as it stands then, which the
@@ -156,7 +156,7 @@ class ACL(Curriculum):
         self.episodes += 1
         self.window_returns.append(performance)
         self.window_progress.append(progress)
-        if len(self.window_returns) >= self.preset.currot.n_update:
+        if len(self.window_returns) >= self.settings.report_every:
             self.report()
 
     def contexts_in_use(self) -> np.ndarray:

@@ -24,6 +24,8 @@ class Curriculum(ABC):
     version: int = 0
     signals: tuple[str, ...] = ()
     """Learner signals it needs with every episode (PLR: its value estimates); most need none."""
+    needs_policy: bool = False
+    """Whether it needs the learner's policy (VDS): episodes then carry it whenever it changed."""
 
     @property
     def reports(self) -> int:

@@ -24,8 +24,8 @@ buffer while its episode is out (a new level of an earlier episode replaces it):
 then no longer matches, and the episode is credited as a new level of its context (it may re-enter
 the buffer, by the rule for new levels). At W = 1 this never happens and the rule is the reference's.
 
-`version` counts reports (every n_update episodes of the preset, CURROT's update size, as ACL does), so
-metric rows line up with the other methods'. `contexts_in_use` (the W2 metric) is a sample of
+`version` counts reports (every report_every episodes, a switch; default 40, CURROT's update size, as
+ACL does), so metric rows line up with the other methods'. `contexts_in_use` (the W2 metric) is a sample of
 n_particles levels drawn with the metric RNG from the replay distribution at each report (uniform over
 the bounds while the buffer is empty).
 """
@@ -129,7 +129,7 @@ class PLR(Curriculum):
         self.window_returns.append(ret)
         self.window_scores.append(score)
         self.window_replays.append(replayed)
-        if len(self.window_returns) >= self.preset.currot.n_update:
+        if len(self.window_returns) >= self.settings.report_every:
             self.report()
 
     def contexts_in_use(self) -> np.ndarray:

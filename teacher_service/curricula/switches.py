@@ -22,6 +22,8 @@ from protocol.presets import (
 COMPONENTS = ("state", "action", "transition", "reward")  # of causal misalignment, one weight each
 TYPE_NAMES = {int: "an int", float: "a number", bool: "true or false"}
 MAX_ACL_BINS = 1000  # per dimension: 10^6 arms in 2-d, 8 MB of weights
+MAX_VDS_REPLAY = 2_000_000  # transitions: 128 MB of float32 on Point Mass (16 numbers each)
+MAX_VDS_SAMPLES = 100_000  # candidates per update: 256 MB per hidden layer of activations at 5 x 128
 
 
 @dataclass(frozen=True)
@@ -199,7 +201,13 @@ class ACLSwitches(PresetMethodSwitches, attribute="acl", label="ACL"):
     return_kind: Literal["discounted", "undiscounted"]
     """The return R of an arm's progress |R - the arm's last R|."""
 
+    report_every: int
+    """Episodes between metric reports (a metrics row, a state hash and a checkpoint each); the method
+    itself learns at every episode. Default 40, CURROT's n_update, so the rows line up."""
+
     def out_of_range(self) -> Iterator[tuple[str, str]]:
+        if self.report_every < 1:
+            yield "report_every", f"must be at least 1, not {self.report_every}"
         if not 1 <= self.bins <= MAX_ACL_BINS:
             yield "bins", f"must be at least 1 and at most {MAX_ACL_BINS}, not {self.bins}"
         if not (math.isfinite(self.eta) and self.eta > 0):
@@ -314,7 +322,13 @@ class PLRSwitches(PresetMethodSwitches, attribute="plr", label="PLR"):
     rho: float
     """Share of the staleness distribution in the replay distribution."""
 
+    report_every: int
+    """Episodes between metric reports (a metrics row, a state hash and a checkpoint each); the method
+    itself learns at every episode. Default 40, CURROT's n_update, so the rows line up."""
+
     def out_of_range(self) -> Iterator[tuple[str, str]]:
+        if self.report_every < 1:
+            yield "report_every", f"must be at least 1, not {self.report_every}"
         if not 0 <= self.replay_rate <= 1:
             yield "replay_rate", f"must be between 0 and 1, not {self.replay_rate}"
         if self.buffer_size < 1:
@@ -355,6 +369,43 @@ class SPRLSwitches(PresetMethodSwitches, attribute="sprl", label="SPRL"):
         for key in ("episodes_per_update", "kl_samples"):
             if getattr(self, key) < 1:
                 yield key, f"must be at least 1, not {getattr(self, key)}"
+
+
+
+@dataclass(frozen=True)
+class VDSSwitches(PresetMethodSwitches, attribute="vds", label="VDS"):
+    """VDS (docs/ALGORITHM_BASELINES.md): the scalar fields of protocol.presets.VDSSettings; the Q-functions'
+    layers and the probe state stay the preset's. A preset without them refuses the method by name."""
+
+    n_q: int
+    """Q-functions in the ensemble; at least 2 (the disagreement is their std)."""
+    learning_rate: float
+    """Adam's step size, the whole ensemble."""
+    n_epochs: int
+    """Epochs of Q training per update."""
+    batches_per_epoch: int
+    """Batches per epoch; each Q-function gets its own batch of replay size // batches_per_epoch + 1."""
+    replay_size: int
+    """Transitions the replay buffer keeps (the last ones)."""
+    steps_per_update: int
+    """Env steps between updates: one is due at the first episode end at or past each multiple."""
+    n_samples: int
+    """Candidate contexts, uniform in the bounds, scored at each update; the contexts are drawn from them."""
+    bootstrap_timeouts: bool
+    """Bootstrap the Q target at a time-limit end (False, the reference: every episode's last step is terminal)."""
+
+    def out_of_range(self) -> Iterator[tuple[str, str]]:
+        if self.n_q < 2:
+            yield "n_q", f"must be at least 2, not {self.n_q}"
+        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
+            yield "learning_rate", f"must be finite and above 0, not {self.learning_rate}"
+        for key in ("n_epochs", "batches_per_epoch", "steps_per_update"):
+            if getattr(self, key) < 1:
+                yield key, f"must be at least 1, not {getattr(self, key)}"
+        if not 1 <= self.replay_size <= MAX_VDS_REPLAY:
+            yield "replay_size", f"must be at least 1 and at most {MAX_VDS_REPLAY}, not {self.replay_size}"
+        if not 1 <= self.n_samples <= MAX_VDS_SAMPLES:
+            yield "n_samples", f"must be at least 1 and at most {MAX_VDS_SAMPLES}, not {self.n_samples}"
 
 
 

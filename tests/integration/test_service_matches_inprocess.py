@@ -34,11 +34,13 @@ GOAL_GAN_SHRUNK = {"fit_rate": 4, "gan_iters": 5, "pretrain_samples": 100, "pret
 
 
 def test_issue_12_curricula_equal_inprocess_through_one_teacher(tmp_path):
-    """ACL, ALP-GMM, GoalGAN, SPRL and PLR served side by side by one teacher: every report's state hash as
-    in-process (PLR's scores hold the learner's value estimates: the worker's equal the in-process learner's)."""
-    job = tiny_job(tmp_path, methods=["acl", "alp_gmm", "goal_gan", "sprl", "plr"], epochs=6,
-                   curriculum={"alp_gmm": {"fit_rate": 10}, "goal_gan": GOAL_GAN_SHRUNK,
-                               "sprl": {"episodes_per_update": 10}})
+    """ACL, ALP-GMM, GoalGAN, SPRL, PLR and VDS served side by side by one teacher: every report's state hash
+    as in-process (PLR's scores hold the learner's value estimates and VDS acts with the learner's policy:
+    the worker's equal the in-process learner's)."""
+    job = tiny_job(tmp_path, methods=["acl", "alp_gmm", "goal_gan", "sprl", "plr", "vds"], epochs=6,
+                   curriculum={"acl": {"report_every": 10}, "alp_gmm": {"fit_rate": 10}, "goal_gan": GOAL_GAN_SHRUNK,
+                               "sprl": {"episodes_per_update": 10}, "plr": {"report_every": 10},
+                               "vds": {"steps_per_update": 1000, "replay_size": 4096, "n_samples": 200}})
     endpoint = free_endpoint()
     with teacher_process(job, endpoint, tmp_path):
         workers = {spec.run_id: worker_process(job, spec.run_id, endpoint, tmp_path) for spec in job.runs()}
@@ -52,6 +54,4 @@ def test_issue_12_curricula_equal_inprocess_through_one_teacher(tmp_path):
                                       window=spec.window, curriculum_options=spec.curriculum)
         assert service == [row["state_hash"] for row in record.updates], spec.method
         compared[spec.method] = len(service)
-    assert compared["alp_gmm"] >= 5 and compared["acl"] >= 1 and compared["plr"] >= 1, compared
-    assert compared["goal_gan"] >= 5, compared
-    assert compared["sprl"] >= 5, compared
+    assert min(compared.values()) >= 5 and len(compared) == 6, compared

@@ -11,6 +11,7 @@ from protocol.episode import Episode
 from protocol.messages import (
     KINDS,
     MAX_SIGNALS,
+    POLICY_BYTES,
     PROTOCOL_VERSION,
     REFUSALS,
     RETRYABLE_REFUSALS,
@@ -28,7 +29,9 @@ from protocol.messages import (
     limits_for,
     to_bytes,
 )
+from protocol.policy import MAX_POLICY_PARAMETERS, PolicySnapshot
 from protocol.presets import POINT_MASS
+from tests.policies import policy
 
 LIMITS = limits_for(POINT_MASS)
 T_MAX = POINT_MASS.max_episode_steps
@@ -62,6 +65,8 @@ def samples() -> list:
                           discounted_returns=np.array([1.0, 2.5]), undiscounted_returns=np.array([3.0, -1.0]),
                           successes=np.array([True, False])),
         Welcome.refused("run-1", "busy", "run run-1 already has a live worker (w_0)"),
+        episode(t=3, policy=policy()),
+        Welcome(run_id="run-1", refusal="", reason="", last_acked_seq=4, config={"method": "vds"}, policy=True),
         Status(run_id="run-1", epoch=1, env_steps=4096, episodes_applied=80, updates=2, w2_to_target=3.2,
                threshold_reached=False, particles=POINT_MASS.sample_initial(100, np.random.default_rng(1)),
                last_eval_return=math.nan),
@@ -76,6 +81,12 @@ def assert_same(a, b) -> None:
             assert sorted(other) == sorted(value), name
             for key, array in value.items():
                 assert other[key].dtype == array.dtype and other[key].tobytes() == array.tobytes(), key
+        elif isinstance(value, PolicySnapshot):
+            assert_same(value, other)
+        elif isinstance(value, list) and value and isinstance(value[0], np.ndarray):
+            assert len(other) == len(value), name
+            for mine, theirs in zip(value, other):
+                assert theirs.dtype == mine.dtype and theirs.tobytes() == mine.tobytes(), name
         elif isinstance(value, np.ndarray):
             assert other.dtype == value.dtype and other.shape == value.shape, name
             assert other.tobytes() == value.tobytes(), name
@@ -127,7 +138,10 @@ def test_limits_follow_the_preset():
     signals = {f"s{i}".rjust(64, "x"): np.zeros(T_MAX) for i in range(MAX_SIGNALS)}
     longest = len(to_bytes(episode(t=T_MAX, run_id="r" * 64, worker_id="w" * 64, seq=big, context_id=big,
                                    distribution_version=big, signals=signals)))
-    assert longest < LIMITS.for_kind("episode") <= longest * 1.25 + 4096
+    assert longest + POLICY_BYTES < LIMITS.for_kind("episode") <= longest * 1.25 + 4096 + POLICY_BYTES
+    widest = policy(hidden=(500, 500))  # 255,002 parameters: near the cap
+    with_policy = len(to_bytes(episode(t=T_MAX, signals=signals, policy=widest)))
+    assert widest.parameters < MAX_POLICY_PARAMETERS and with_policy < LIMITS.for_kind("episode")
     assert all(LIMITS.for_kind(kind) >= SMALL_MESSAGE_BYTES for kind in KINDS if kind != "episode")
     assert largest_limit() >= LIMITS.largest
     with pytest.raises(ValueError, match="unknown message kind"):
@@ -325,6 +339,59 @@ def test_signals_are_one_finite_float_per_step():
     reject(wire(good, signals={"v a": np.zeros(3)}), "episode", "episode.signals[key]", "bad_name")
     reject(wire(good, signals={f"s{i}": np.zeros(3) for i in range(MAX_SIGNALS + 1)}), "episode", "episode.signals",
            "bad_field")
+
+
+def test_a_policy_round_trips_and_acts_alike():
+    sent = policy()
+    received = from_bytes(to_bytes(episode(t=3, policy=sent)), "episode", LIMITS).policy
+    assert received.activation == "tanh" and len(received.weights) == 3
+    assert all(np.array_equal(a, b) and b.dtype == np.float32 for a, b in zip(sent.weights, received.weights))
+    obs = np.random.default_rng(0).standard_normal((5, 6))
+    assert np.array_equal(sent.act(obs, np.random.default_rng(1)), received.act(obs, np.random.default_rng(1)))
+    assert from_bytes(to_bytes(episode(t=3)), "episode", LIMITS).policy is None
+    as_f8 = PolicySnapshot(*([w.astype(np.float64) for w in sent.weights], sent.biases, "tanh", sent.log_std,
+                             sent.action_low, sent.action_high))
+    assert from_bytes(to_bytes(episode(t=3, policy=as_f8)), "episode", LIMITS).policy.weights[0].dtype == np.float32
+
+
+def test_policy_rules_name_the_part():
+    good = episode(t=3, policy=policy())
+    base = decode(to_bytes(good), 1 << 20)["policy"]
+
+    def with_policy(**changes) -> bytes:
+        return wire(good, policy={**base, **changes})
+
+    reject(wire(good, policy=[1, 2]), "episode", "episode.policy", "bad_field")
+    reject(wire(good, policy={k: v for k, v in base.items() if k != "log_std"}), "episode", "episode.policy",
+           "bad_field")
+    reject(with_policy(activation="gelu"), "episode", "episode.policy.activation", "bad_field")
+    reject(with_policy(weights=[]), "episode", "episode.policy.weights", "bad_field")
+    reject(with_policy(weights=base["weights"] * 3, biases=base["biases"] * 3), "episode", "episode.policy.weights",
+           "bad_field")
+    reject(with_policy(biases=base["biases"][:2]), "episode", "episode.policy.biases", "bad_field")
+    wrong_input = policy(obs_dim=4)  # the observation is the state and the context: 6 inputs
+    reject(wire(good, policy=decode(to_bytes(episode(t=3, policy=wrong_input)), 1 << 20)["policy"]), "episode",
+           "episode.policy.weights[0]", "bad_shape")
+    three_actions = policy(actions=3)
+    reject(wire(good, policy={**decode(to_bytes(episode(t=3, policy=three_actions)), 1 << 20)["policy"],
+                              "log_std": base["log_std"], "action_low": base["action_low"],
+                              "action_high": base["action_high"]}),
+           "episode", "episode.policy.weights[2]", "bad_shape")
+    reject(with_policy(biases=[base["biases"][0][:3], *base["biases"][1:]]), "episode", "episode.policy.biases[0]",
+           "bad_shape")
+    nan = base["weights"][1].copy()
+    nan[0, 0] = np.nan
+    reject(with_policy(weights=[base["weights"][0], nan, base["weights"][2]]), "episode",
+           "episode.policy.weights[1]", "not_finite")
+    reject(with_policy(weights=[w.astype(np.float64) for w in base["weights"]]), "episode",
+           "episode.policy.weights[0]", "bad_dtype")
+    reject(with_policy(log_std=np.zeros(3, np.float32)), "episode", "episode.policy.log_std", "bad_shape")
+    reject(with_policy(action_low=np.full(2, 11.0, np.float32)), "episode", "episode.policy.action_low", "bad_field")
+    reject(to_bytes(episode(t=3, policy=policy(hidden=(1025,)))), "episode", "episode.policy.weights[0]",
+           "bad_shape")
+    reject(to_bytes(episode(t=3, policy=policy(hidden=(520, 500)))), "episode", "episode.policy.weights",
+           "bad_field")  # 265,142 parameters: over the cap, under the byte limit
+    reject(wire(WELCOME, policy=1), "welcome", "welcome.policy", "bad_field")
 
 
 def test_hello_and_ack_rules():

@@ -9,6 +9,7 @@ from protocol.messages import Ack, ContextBatch, Status, Welcome, from_bytes, li
 from protocol.presets import POINT_MASS
 from student_worker.scripted import synthetic_episode
 from student_worker.session import RESEND_AFTER_S, StudentSession, WorkerRefused
+from tests.policies import policy
 
 LIMITS = limits_for(POINT_MASS)
 RUN = "pm-1"
@@ -18,8 +19,8 @@ def session() -> StudentSession:
     return StudentSession(RUN, "w1", "point_mass")
 
 
-def welcome(last_acked_seq: int = -1, signals: list[str] | None = None) -> Welcome:
-    return Welcome(RUN, "", "", {"run_id": RUN}, last_acked_seq, signals or [])
+def welcome(last_acked_seq: int = -1, signals: list[str] | None = None, policy: bool = False) -> Welcome:
+    return Welcome(RUN, "", "", {"run_id": RUN}, last_acked_seq, signals or [], policy)
 
 
 def batch(*ids: int, run_id: str = RUN) -> ContextBatch:
@@ -27,11 +28,12 @@ def batch(*ids: int, run_id: str = RUN) -> ContextBatch:
     return ContextBatch(run_id, contexts, np.array(ids, dtype=np.int64), np.zeros(len(ids), dtype=np.int64))
 
 
-def play(student: StudentSession, now: float = 0.0, signals: dict | None = None):
+def play(student: StudentSession, now: float = 0.0, signals: dict | None = None, policy=None):
     """Take the next context and report a two-step episode on it."""
     context = student.next_context()
     episode = synthetic_episode(context, POINT_MASS.state_dim, POINT_MASS.action_dim, 2, None)
     episode.signals = signals or {}
+    episode.policy = policy
     return student.episode(episode, now)
 
 
@@ -119,6 +121,19 @@ def test_episodes_carry_exactly_the_signals_the_run_asks_for():
         play(student)
     sends = play(student, signals={"value": np.array([0.5, 0.25])})
     assert from_bytes(sends.episodes[0], "episode", LIMITS).signals["value"].tolist() == [0.5, 0.25]
+
+
+def test_only_a_run_that_asks_for_the_policy_gets_it():
+    plain = session()
+    plain.welcome(welcome(), 0.0)
+    plain.receive_contexts(batch(0))
+    with pytest.raises(ValueError, match="takes no learner policy"):
+        play(plain, policy=policy())
+    asking = session()
+    asking.welcome(welcome(policy=True), 0.0)
+    asking.receive_contexts(batch(0, 1))
+    assert from_bytes(play(asking, policy=policy()).episodes[0], "episode", LIMITS).policy.activation == "tanh"
+    assert from_bytes(play(asking).episodes[0], "episode", LIMITS).policy is None  # unchanged since: none sent
 
 
 def test_an_episode_needs_a_context_first():

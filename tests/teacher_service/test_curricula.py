@@ -28,7 +28,7 @@ def test_a_factory_gets_checked_switches_and_an_unknown_name_lists_the_offered_o
         make_curriculum("ppo", PRESETS["point_mass"], seed=1)
 
 
-@pytest.mark.parametrize("method", ["acl", "alp_gmm", "goal_gan", "plr", "sprl"])
+@pytest.mark.parametrize("method", ["acl", "alp_gmm", "goal_gan", "plr", "sprl", "vds"])
 def test_a_preset_without_a_methods_settings_refuses_it_by_name(method):
     refused = f"curriculum '{method}' is not offered on preset 'stump_tracks_trivial'.*presets with them: point_mass"
     with pytest.raises(ValueError, match=refused):

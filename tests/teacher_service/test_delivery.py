@@ -17,6 +17,7 @@ import pytest
 from protocol.messages import Limits, from_bytes, to_bytes
 from protocol.runspec import RunSpec
 from student_worker.session import WorkerRefused
+from tests.policies import policy
 from tests.teacher_service.loopback import TEACHER, Fault, Loopback, Packet, no_fault
 
 EPISODES = 40  # 8 CURROT updates
@@ -163,6 +164,16 @@ def test_delivery_episode_of_a_worker_that_never_joined_is_rejected():
     run_to(loop, 10)
     assert_ignored(loop, forged(episodes_in_flight(loop)[0].payload, loop.teacher.limits, worker_id="ghost"))
     assert loop.counts["rejected_unknown_worker"] == 1
+    loop.finish()
+    assert_delivered(loop)
+
+
+def test_delivery_episode_with_a_policy_the_curriculum_does_not_take_is_rejected():
+    loop = started()
+    run_to(loop, 10)
+    genuine = episodes_in_flight(loop)[0].payload
+    assert_ignored(loop, forged(genuine, loop.teacher.limits, policy=policy()))
+    assert loop.counts["rejected_policy"] == 1
     loop.finish()
     assert_delivered(loop)
 
