@@ -16,7 +16,13 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-METHOD_ORDER = ("cp_drl", "currot", "random", "default")
+# The paper's order: CP-DRL, CURROT, the other curricula of its appendix figure, then the fixed distributions.
+METHOD_ORDER = ("cp_drl", "currot", "sprl", "goal_gan", "alp_gmm", "acl", "plr", "vds", "random", "default")
+
+
+def method_rank(method: str) -> tuple[int, str]:
+    """Sort key: METHOD_ORDER first, any other method after them by name."""
+    return (METHOD_ORDER.index(method), "") if method in METHOD_ORDER else (len(METHOD_ORDER), method)
 
 
 def read_csv_text(text: str) -> dict[str, np.ndarray]:
@@ -81,11 +87,11 @@ def load_runs(results: Path) -> list[Run]:
 
 
 def by_method(runs: list[Run]) -> dict[str, list[Run]]:
-    """The runs per method, methods in METHOD_ORDER and each method's runs by seed."""
+    """The runs per method, methods in METHOD_ORDER (others after them) and each method's runs by seed."""
     groups: dict[str, list[Run]] = {}
     for run in runs:
         groups.setdefault(run.method, []).append(run)
-    return {m: sorted(groups[m], key=lambda r: r.seed) for m in METHOD_ORDER if m in groups}
+    return {m: sorted(groups[m], key=lambda r: r.seed) for m in sorted(groups, key=method_rank)}
 
 
 def t_interval(values: np.ndarray) -> tuple[float, float]:
@@ -97,6 +103,12 @@ def t_interval(values: np.ndarray) -> tuple[float, float]:
         return float(values[0]), float("nan")
     half = stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / np.sqrt(values.size)
     return float(values.mean()), float(half)
+
+
+def standard_error(values: np.ndarray) -> float:
+    """The standard error of the mean over seeds, std (ddof = 1) / sqrt(n); nan with fewer than 2 seeds."""
+    values = values[np.isfinite(values)]
+    return float(values.std(ddof=1) / np.sqrt(values.size)) if values.size >= 2 else float("nan")
 
 
 def fmt(mean: float, half: float, digits: int = 2) -> str:
@@ -113,3 +125,15 @@ def welch_test(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float, int, 
         return None
     t, p = stats.ttest_ind(a, b, equal_var=False)
     return a.mean() - b.mean(), t, p, a.size, b.size
+
+
+def welch_dof(a: np.ndarray, b: np.ndarray) -> float:
+    """The Welch–Satterthwaite degrees of freedom of `welch_test`'s t (non-finite values left out; nan with
+    fewer than 2 seeds on a side or no variance on either)."""
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if a.size < 2 or b.size < 2:
+        return float("nan")
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    if va + vb == 0:
+        return float("nan")
+    return float((va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1)))

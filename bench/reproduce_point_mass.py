@@ -11,6 +11,7 @@ the figures and the tables can be redone from a fresh clone.
 from __future__ import annotations
 
 import argparse
+import warnings
 from pathlib import Path
 
 import matplotlib
@@ -18,9 +19,21 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from report_stats import METHOD_ORDER, Run, by_method, fmt, load_runs, t_interval, welch_test  # noqa: E402
+from report_stats import (  # noqa: E402
+    METHOD_ORDER,
+    Run,
+    by_method,
+    fmt,
+    load_runs,
+    method_rank,
+    standard_error,
+    t_interval,
+    welch_dof,
+    welch_test,
+)
 from results_page import POINT_MASS as TITLE  # noqa: E402
 from results_page import write_section
+from scipy import stats  # noqa: E402
 
 from cpdrl.records import current_commit  # noqa: E402
 from protocol.presets import POINT_MASS  # noqa: E402
@@ -31,11 +44,28 @@ LATE_EPOCHS = (150, 195)
 EARLY_EPOCHS = (20, 100)  # where the curves of figure (a) part: the speed of convergence
 RETURN_MARK = 5.0
 TARGET_POS, TARGET_WIDTH = 3.0, 0.5
-PAPER = {  # ALGORITHM.md section 5 / the paper's Experiments section: mean ± 95 % CI at epoch 195, 10 seeds
-    "cp_drl": "6.17 ± 0.08",
-    "currot": "5.6 ± 0.34",
-    "random": "(plot only)",
-    "default": "(plot only)",
+NEW_METHODS = ("sprl", "goal_gan", "alp_gmm", "acl", "plr", "vds")  # the paper's other curricula (issue 12 item 6)
+PAPER_SEEDS = 10  # the paper's Experiments section: "10 seeds for PM"
+# The paper's Experiments section, "Point Mass" subsection: "CP-DRL ... reaching a return of 6.17 ± 0.08 at epoch
+# 195 ... the second-best method, CURROT (5.6 ± 0.34)". Its figures say "mean with 95% confidence intervals", its
+# text "standard errors" (ALGORITHM.md 5 reads them as 95 % intervals). The other curricula appear only in its
+# appendix figure "Performance comparison in Point Mass environment under different curriculum methods".
+PAPER = {"cp_drl": "6.17 ± 0.08", "currot": "5.6 ± 0.34",
+         **{m: "(plot only)" for m in (*NEW_METHODS, "random", "default")}}
+PLANNED_SEEDS = {"cp_drl": 10, "currot": 10, **{m: 5 for m in NEW_METHODS}, "random": 3, "default": 3}
+MAIN_METHODS = ("cp_drl", "currot", "random", "default")  # figures (a)-(c) of the main text, as before
+CURROT_FAMILY = ("cp_drl", "currot")  # the methods with CURROT's particles, threshold and CP-DRL's bonus
+STYLES = {  # one colour per method (tab10, the main figures' colours kept), a marker or dash for the curricula
+    "cp_drl": {"color": "C0", "lw": 2.0},
+    "currot": {"color": "C1", "lw": 2.0},
+    "sprl": {"color": "C4", "marker": "o"},
+    "goal_gan": {"color": "C5", "marker": "s"},
+    "alp_gmm": {"color": "C6", "marker": "^"},
+    "acl": {"color": "C7", "marker": "v"},
+    "plr": {"color": "C8", "marker": "D"},
+    "vds": {"color": "C9", "marker": "X"},
+    "random": {"color": "C2", "ls": "--"},
+    "default": {"color": "C3", "ls": ":"},
 }
 NOTES = Path(__file__).with_name("point_mass_notes.md")
 INVESTIGATION = Path("results/point_mass_investigation")
@@ -70,9 +100,36 @@ def threshold_epoch(run: Run) -> float:
     return float(m["env_steps"][opened[0]] // EPOCH_STEPS) if opened.size else float("nan")
 
 
-def caption(figure: str) -> str:
-    return (f"`python bench/reproduce_point_mass.py` at commit {current_commit()}, from the records in "
-            "results/point_mass/")
+COMMIT = current_commit()
+
+
+def caption(figure: str, runs: list[Run] | None = None) -> str:
+    """Names the command and its commit (and, given the runs shown, the commits that trained them)."""
+    trained = sorted({str(r.record.get("commit", "?")) for r in runs or []})
+    return (f"`python bench/reproduce_point_mass.py` at commit {COMMIT}, from the records in results/point_mass/"
+            + (f" (trained at commit{'s' if len(trained) > 1 else ''} {', '.join(trained)})" if trained else ""))
+
+
+def seeds_label(method: str, n: int, unit: str = "") -> str:
+    """The seed count, marked where the sweep has not finished the method's planned seeds ("3 of 5 so far";
+    with `unit`, "3 of 5 seeds so far")."""
+    planned = PLANNED_SEEDS.get(method)
+    unit = f" {unit}" if unit else ""
+    return f"{n} of {planned}{unit} so far" if planned and n < planned else f"{n}{unit}"
+
+
+def band(values: np.ndarray, confidence: float | None = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """Per column (epoch), the mean over rows (seeds) and the half-width of its t-interval at `confidence`, or
+    with `confidence=None` its standard error (nan with one seed)."""
+    finite = np.isfinite(values)
+    n = finite.sum(axis=0)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # one seed: no spread (nan half-width, no band)
+        mean = np.nanmean(values, axis=0)
+        sd = np.nanstd(values, axis=0, ddof=1)
+        factor = stats.t.ppf(0.5 + confidence / 2, np.maximum(n - 1, 1)) if confidence else 1.0
+        half = np.where(n >= 2, factor * sd / np.sqrt(n), np.nan)
+    return mean, half
 
 
 # --- figures -------------------------------------------------------------------------------------
@@ -88,7 +145,8 @@ def plot_returns(groups: dict[str, list[Run]], path: Path, dashed: dict[str, lis
         stats_ = [t_interval(curves[:, i]) for i in range(len(epochs))]
         mean = np.array([s[0] for s in stats_])
         half = np.nan_to_num(np.array([s[1] for s in stats_]))
-        (line,) = ax.plot(epochs, mean, label=f"{method} ({len(runs)} seeds)")
+        (line,) = ax.plot(epochs, mean, label=f"{method} ({len(runs)} seeds)",
+                          color=STYLES.get(method, {}).get("color"))
         colours[method] = line.get_color()
         ax.fill_between(epochs, mean - half, mean + half, alpha=0.2)
     for method, runs in (dashed or {}).items():
@@ -113,6 +171,87 @@ def distances_by_epoch(run: Run) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return grid, med(pos), med(width)
 
 
+def distance_curves(runs: list[Run]) -> tuple[np.ndarray, np.ndarray]:
+    """Per run (rows) and epoch (columns, the epochs all the runs have): the median distance of the epoch's
+    dealt contexts to the target gate position and to the target gate width."""
+    per_run = [distances_by_epoch(r) for r in runs]
+    length = min(len(g) for g, _, _ in per_run)
+    return np.stack([p[1][:length] for p in per_run]), np.stack([p[2][:length] for p in per_run])
+
+
+def plot_all_methods(groups: dict[str, list[Run]], path: Path) -> None:
+    """The paper's appendix figure: (a) evaluation return, (b, c) median distance of the dealt contexts to the
+    target gate position and width; every method with records, mean over seeds, a 95 % t-band on (a) and a
+    standard-error band on (b, c) (a 95 % band reaches 0 wherever some seeds are at the target and some are not,
+    which on the log axis hides the other curves)."""
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    epochs = np.arange(0, FINAL_EPOCH + 1, 5)
+    handles = []
+    for method, runs in groups.items():
+        style = {"lw": 1.2, **STYLES.get(method, {})}
+        marker = style.pop("marker", None)
+        label = f"{method} ({seeds_label(method, len(runs), 'seeds')})"
+        returns = np.stack([r.returns_at(epochs) for r in runs])
+        position, width = distance_curves(runs)
+        series = ((axes[0], epochs, returns, 4, 0.95), (axes[1], np.arange(position.shape[1]), position, 20, None),
+                  (axes[2], np.arange(width.shape[1]), width, 20, None))
+        for ax, x, values, every, confidence in series:
+            mean, half = band(values, confidence)
+            (line,) = ax.plot(x, mean, marker=marker, markersize=4, markevery=every, label=label, **style)
+            if np.isfinite(half).any():
+                low = mean - np.nan_to_num(half)
+                ax.fill_between(x, np.maximum(low, 0) if ax is not axes[0] else low, mean + np.nan_to_num(half),
+                                color=line.get_color(), alpha=0.12, lw=0)
+        handles.append(line)
+    axes[0].set(xlabel="epoch (4096 env steps)", ylabel="cum. disc. return (γ = 0.95), 100 target contexts",
+                title="(a) return")
+    axes[1].set(xlabel="epoch", ylabel="median | |gate pos| − 3 | of the dealt contexts",
+                title="(b) distance to the target gate position")
+    axes[2].set(xlabel="epoch", ylabel="median | gate width − 0.5 | of the dealt contexts",
+                title="(c) distance to the target gate width")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.set_xlim(0, FINAL_EPOCH + 5)
+    for ax in axes[1:]:
+        ax.set_yscale("symlog", linthresh=1e-3)
+        ax.set_ylim(bottom=0)
+    fig.legend(handles=handles, loc="lower center", ncol=min(5, max(len(handles), 1)), fontsize=9, frameon=False)
+    fig.tight_layout(rect=(0, 0.05 + 0.05 * ((len(handles) - 1) // 5), 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_contexts(groups: dict[str, list[Run]], path: Path, epochs: tuple[int, ...] = (5, 50, 100, 195)) -> None:
+    """The contexts each method dealt in a few epochs (its lowest seed), target gates marked: what panels (b)
+    and (c) of the appendix figure summarise by their medians."""
+    shown = [(method, runs[0]) for method, runs in groups.items() if runs[0].trace]
+    if not shown:
+        return
+    fig, axes = plt.subplots(len(shown), len(epochs), figsize=(2.6 * len(epochs), 2.3 * len(shown)),
+                             squeeze=False, sharex=True, sharey=True)
+    for row, (method, run) in enumerate(shown):
+        at_epoch = trace_epochs(run)
+        for col, epoch in enumerate(epochs):
+            ax = axes[row][col]
+            dealt = at_epoch == epoch
+            ax.scatter([-TARGET_POS, TARGET_POS], [TARGET_WIDTH] * 2, marker="*", s=140, facecolors="none",
+                       edgecolors="black", lw=0.7, zorder=1)
+            ax.scatter(run.trace["gate_pos"][dealt], run.trace["gate_width"][dealt], s=5, alpha=0.5,
+                       color=STYLES.get(method, {}).get("color", "C0"), zorder=2)
+            ax.set(xlim=(-4.2, 4.2), ylim=(0.2, 8.2))
+            right = int(np.sum(run.trace["gate_pos"][dealt] > 0))
+            ax.set_title(f"{method} s{run.seed}, epoch {epoch}\n{int(dealt.sum())} episodes, {right} at pos > 0",
+                         fontsize=8)
+            ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("gate position")
+    for row in axes:
+        row[0].set_ylabel("gate width")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def plot_distances(groups: dict[str, list[Run]], path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
     for method, runs in groups.items():
@@ -121,7 +260,7 @@ def plot_distances(groups: dict[str, list[Run]], path: Path) -> None:
         for ax, index, label in ((axes[0], 1, "gate position"), (axes[1], 2, "gate width")):
             values = np.stack([p[index][:length] for p in per_run])
             mean = np.nanmean(values, axis=0)
-            ax.plot(np.arange(length), mean, label=method)
+            ax.plot(np.arange(length), mean, label=method, color=STYLES.get(method, {}).get("color"))
             ax.set(xlabel="epoch", ylabel=f"median distance to target {label}")
     for ax in axes:
         ax.grid(alpha=0.3)
@@ -194,61 +333,127 @@ def plot_bonus(groups: dict[str, list[Run]], path: Path, delta: float) -> None:
 # --- the page ------------------------------------------------------------------------------------
 
 
-def summary_table(groups: dict[str, list[Run]]) -> list[str]:
+def final_return(run: Run) -> float:
+    return float(run.returns_at(np.array([FINAL_EPOCH]))[0])
+
+
+def late_mean(run: Run) -> float:
+    return window_mean(run, LATE_EPOCHS)
+
+
+def early_mean(run: Run) -> float:
+    return window_mean(run, EARLY_EPOCHS)
+
+
+def fmt_seeds(values: np.ndarray) -> str:
+    """Mean ± 95 % t half-width (standard error) over seeds; the mean alone, marked, with one seed."""
+    values = values[np.isfinite(values)]
+    mean, half = t_interval(values)
+    if values.size < 2:
+        return f"{fmt(mean, half)} (1 seed)" if values.size else "–"
+    return f"{fmt(mean, half)} ({standard_error(values):.2f})"
+
+
+def first_reaching(runs: list[Run]) -> str:
+    """The first evaluation epoch with return ≥ RETURN_MARK: per run, then the mean over the runs that reach it."""
+    firsts = np.array([r.first_epoch_reaching(RETURN_MARK) for r in runs])
+    reached = firsts[np.isfinite(firsts)]
+    if not reached.size:
+        return "never"
+    never = len(runs) - reached.size
+    return f"{np.mean(reached):.0f}" + (f" ({never} of {len(runs)} never)" if never else "")
+
+
+def summary_table(groups: dict[str, list[Run]], expected: tuple[str, ...] = ()) -> list[str]:
+    """One row per method with records, and a "no runs yet" row for each `expected` method without any."""
     lines = [
-        "| method | seeds | return at epoch 195 | mean over epochs 150–195 | paper, epoch 195 "
-        "| first epoch ≥ 5 (median; never) | wall time per run |",
+        "| method | seeds | return at epoch 195: mean ± 95 % (s.e.) | mean over epochs 150–195: mean ± 95 % (s.e.) "
+        f"| paper, epoch 195 ({PAPER_SEEDS} seeds) | first epoch ≥ 5 (mean over runs) | wall time per run (mean) |",
         "|---|---|---|---|---|---|---|",
     ]
-    for method, runs in groups.items():
-        final = np.array([r.returns_at(np.array([FINAL_EPOCH]))[0] for r in runs])
-        late_means = np.array([window_mean(r, LATE_EPOCHS) for r in runs])
-        firsts = np.array([r.first_epoch_reaching(RETURN_MARK) for r in runs])
-        reached = firsts[np.isfinite(firsts)]
-        first = f"{np.median(reached):.0f}; {int(np.sum(~np.isfinite(firsts)))}" if reached.size else f"–; {len(runs)}"
-        wall = np.mean([r.record["wall_time_s"] for r in runs]) / 60
+    for method in sorted({*groups, *expected}, key=method_rank):
+        runs = groups.get(method, [])
+        if not runs:
+            lines.append(f"| {method} | no runs yet | – | – | {PAPER.get(method, '–')} | – | – |")
+            continue
+        walls = [r.record["wall_time_s"] for r in runs if "wall_time_s" in r.record]
+        wall = f"{np.mean(walls) / 60:.1f} min" if walls else "–"
         lines.append(
-            f"| {method} | {len(runs)} | {fmt(*t_interval(final))} | {fmt(*t_interval(late_means))} | {PAPER[method]} "
-            f"| {first} | {wall:.1f} min |"
+            f"| {method} | {seeds_label(method, len(runs))} | {fmt_seeds(np.array([final_return(r) for r in runs]))} "
+            f"| {fmt_seeds(np.array([late_mean(r) for r in runs]))} | {PAPER.get(method, '–')} "
+            f"| {first_reaching(runs)} | {wall} |"
         )
     return lines
 
 
-def welch(groups: dict[str, list[Run]]) -> list[str]:
-    if "cp_drl" not in groups or "currot" not in groups:
-        return ["(Welch test: needs both cp_drl and currot records.)"]
-    lines = []
-    for label, metric in (
-        ("return at epoch 195", lambda r: r.returns_at(np.array([FINAL_EPOCH]))[0]),
-        ("mean over epochs 150–195", lambda r: window_mean(r, LATE_EPOCHS)),
-        (f"mean over epochs {EARLY_EPOCHS[0]}–{EARLY_EPOCHS[1]} (speed)", lambda r: window_mean(r, EARLY_EPOCHS)),
-    ):
-        test = welch_test(np.array([metric(r) for r in groups["cp_drl"]]),
-                          np.array([metric(r) for r in groups["currot"]]))
-        if test is None:
-            lines.append(f"- {label}: too few seeds for a Welch test.")
+def welch_cell(a: np.ndarray, b: np.ndarray) -> str:
+    test = welch_test(a, b)
+    if test is None:
+        return "too few seeds"
+    difference, t, p, _, _ = test
+    dof = welch_dof(a, b)
+    if not np.isfinite(t):
+        return f"{difference:+.2f}; no spread on either side"
+    return f"{difference:+.2f}; t = {t:.2f}, dof = {dof:.1f}, p " + ("< 0.001" if p < 0.001 else f"= {p:.3f}")
+
+
+def welch(groups: dict[str, list[Run]], expected: tuple[str, ...] = ()) -> list[str]:
+    """Welch tests of CP-DRL against each other method: the difference of the means, t, the Welch–Satterthwaite
+    degrees of freedom and the two-sided p."""
+    if "cp_drl" not in groups:
+        return ["(Welch tests: no cp_drl records.)"]
+    metrics = (final_return, late_mean, early_mean)
+    ours = seeds_label("cp_drl", len(groups["cp_drl"]), "seeds")
+    lines = [
+        f"Welch tests, CP-DRL ({ours}) against each method: CP-DRL − method; t, the Welch–Satterthwaite degrees of "
+        "freedom, two-sided p. The speed window was chosen after looking at the curves: read its p as descriptive.",
+        "",
+        "| CP-DRL against | seeds | return at epoch 195 | mean over epochs 150–195 "
+        f"| mean over epochs {EARLY_EPOCHS[0]}–{EARLY_EPOCHS[1]} (speed) |",
+        "|---|---|---|---|---|",
+    ]
+    for method in sorted({*groups, *expected} - {"cp_drl"}, key=method_rank):
+        runs = groups.get(method, [])
+        if not runs:
+            lines.append(f"| {method} | no runs yet | – | – | – |")
             continue
-        difference, t, p, n_a, n_b = test
-        lines.append(f"- {label}: CP-DRL − CURROT = {difference:+.2f}, Welch t = {t:.2f}, p = {p:.3f} "
-                     f"({n_a} vs {n_b} seeds)")
+        cells = [welch_cell(np.array([metric(r) for r in groups["cp_drl"]]), np.array([metric(r) for r in runs]))
+                 for metric in metrics]
+        lines.append(f"| {method} | {seeds_label(method, len(runs))} | {' | '.join(cells)} |")
     return lines
 
 
+def late_right_share(run: Run) -> str:
+    """The share of the contexts dealt in epochs 150–195 whose gate is on the right (pos > 0): about 0.5 for a
+    curriculum that trains on both target gates, 0 or 1 for one that has settled on one of them."""
+    if not run.trace:
+        return "–"
+    epochs = trace_epochs(run)
+    late = (epochs >= LATE_EPOCHS[0]) & (epochs <= LATE_EPOCHS[1])
+    return f"{np.mean(run.trace['gate_pos'][late] > 0):.2f}" if late.any() else "–"
+
+
 def per_run_table(runs: list[Run]) -> list[str]:
+    """Per run: the CURROT-family columns (– for the curricula that have no such thing), the training commit."""
     lines = [
         "| run | min_ret | threshold gate opened (epoch) | mean CM bonus: first 10 / last 10 updates / all "
-        "| return at 195 |",
-        "|---|---|---|---|---|",
+        f"| return at 195 | success at 195 | dealt at pos > 0, epochs {LATE_EPOCHS[0]}–{LATE_EPOCHS[1]} "
+        "| wall time | trained at |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for run in sorted(runs, key=lambda r: (METHOD_ORDER.index(r.method), r.seed)):
+    for run in sorted(runs, key=lambda r: (method_rank(r.method), r.seed)):
         m = run.metrics
         min_ret = f"{m['curriculum/min_ret'][0]:.2f}" if "curriculum/min_ret" in m else "–"
         cm = m.get("cp_drl/causal_misalignment")
         bonus = f"{np.mean(cm[:10]):.2f} / {np.mean(cm[-10:]):.2f} / {np.mean(cm):.2f}" if cm is not None else "–"
         gate = threshold_epoch(run)
-        final = run.returns_at(np.array([FINAL_EPOCH]))[0]
+        wall = run.record.get("wall_time_s")
+        ev = run.evaluations
+        success = ev["success_rate"][ev["epoch"] == FINAL_EPOCH] if "success_rate" in ev else np.zeros(0)
         lines.append(f"| {run.run_id} | {min_ret} | {'–' if not np.isfinite(gate) else int(gate)} | {bonus} "
-                     f"| {fmt(final, np.nan)} |")
+                     f"| {fmt(final_return(run), np.nan)} | {f'{success[0]:.2f}' if success.size else '–'} "
+                     f"| {late_right_share(run)} | {f'{wall / 60:.1f} min' if wall else '–'} "
+                     f"| {run.record.get('commit', '–')} |")
     return lines
 
 
@@ -316,38 +521,68 @@ def prefix_check(default: list[Run], bootstrap_off: list[Run]) -> list[str]:
     ]
 
 
+def status_line(groups: dict[str, list[Run]]) -> str:
+    counts = [f"`{m}` {seeds_label(m, len(groups[m]))}" if m in groups else f"`{m}` no runs yet"
+              for m in sorted({*groups, *METHOD_ORDER}, key=method_rank)]
+    return "Seeds recorded: " + ", ".join(counts) + "."
+
+
 def write_page(runs: list[Run], out: Path, bootstrap: list[Run], investigation: Path = INVESTIGATION) -> Path:
     """The page's Point Mass section from the project-default records (`runs`), the bootstrap-on records
     and the variants'; the page's other sections stay as they are."""
     figures = out / "figures"
     figures.mkdir(parents=True, exist_ok=True)
     groups = by_method(runs)
-    plot_returns(groups, figures / "pm_returns.png", dashed=by_method(bootstrap))
-    plot_distances(groups, figures / "pm_context_distance.png")
-    plot_particles(groups, figures / "pm_particles.png")
-    plot_bonus(groups, figures / "pm_bonus.png", delta=POINT_MASS.currot.delta)
+    main_groups = {m: g for m, g in groups.items() if m in MAIN_METHODS}
+    family = {m: g for m, g in groups.items() if m in CURROT_FAMILY}
+    main_runs = [r for g in main_groups.values() for r in g]
+    if main_groups:
+        plot_returns(main_groups, figures / "pm_returns.png", dashed=by_method(bootstrap))
+        plot_distances(main_groups, figures / "pm_context_distance.png")
+    if family:
+        plot_particles(family, figures / "pm_particles.png")
+        plot_bonus(family, figures / "pm_bonus.png", delta=POINT_MASS.currot.delta)
+    plot_all_methods(groups, figures / "point_mass_all_methods.png")
+    plot_contexts(groups, figures / "point_mass_contexts.png")
     machine = runs[0].record.get("machine", {}) if runs else {}
+    lo, hi = LATE_EPOCHS
     section = [
         TITLE,
         "",
-        f"Generated by `python bench/reproduce_point_mass.py` at commit {current_commit()} from the {len(runs)} "
+        f"Generated by `python bench/reproduce_point_mass.py` at commit {COMMIT} from the {len(runs)} "
         "run records in",
         "`results/point_mass/` (made by `cpdrl sweep configs/point_mass_paper.toml --methods cp_drl,currot "
-        "--seeds 1-10`",
-        "and `... --methods random,default --seeds 1-3`; each record names the commit that trained it), at the project",
+        "--seeds 1-10`,",
+        "`... --methods random,default --seeds 1-3` and `... --methods sprl,goal_gan,alp_gmm,acl,plr,vds --seeds 1-5`;",
+        "each record names the commit that trained it), at the project",
         "defaults: PPO as the reference's SB3 1.3.0 ran it, with no bootstrap at the time limit (see the investigation",
         "below; the earlier default, SB3 2.x's bootstrap, is the second table and the dashed curves). The paper's",
         "protocol: 200 epochs of 4096 steps, evaluation every 5 epochs on 100 fresh target contexts with the "
         "stochastic",
         "policy, mean discounted return (γ = 0.95); intervals are 95 % t-intervals over seeds.",
         f"Machine: {machine.get('processor') or 'x86_64'}, 2 cores, Python {machine.get('python', '?')}; "
-        "two runs side by side.",
+        "two or three runs side by side.",
+        "",
+        status_line(groups),
         "",
         "## Summary",
         "",
-        *summary_table(groups),
+        *summary_table(groups, expected=METHOD_ORDER),
         "",
-        *welch(groups),
+        f"Per method: mean over seeds ± the half-width of the 95 % t-interval, the standard error in brackets; the "
+        f"mean over epochs {lo}–{hi} is per seed the mean of its ten evaluations. The first epoch ≥ 5 is per run the "
+        "first evaluation with a return of at least 5, then the mean over the runs that reach it. **The paper's ± "
+        "are probably standard errors**: its text speaks of CP-DRL's \"consistently low standard errors\" while "
+        "its figures' captions say \"mean with 95% confidence intervals\", and the reference's plotting code "
+        "draws mean ± 2 standard errors; so put the paper's ± beside our standard error (beside our ± half-width if "
+        f"they are 95 % intervals after all). The paper ran {PAPER_SEEDS} seeds of every method; here `cp_drl` and "
+        "`currot` have 10 (seeds 1–10), the six other curricula at most 5 (seeds 1–5; fewer while the sweep runs) "
+        "and `random`, `default` 3, so their intervals are wider than the paper's would be. The paper gives numbers "
+        "only for CP-DRL and CURROT; the other curricula are in its appendix figure only (\"(plot only)\"). "
+        "Wall time is the mean `wall_time_s` of the records; the runs shared the 2 cores with one or two other runs "
+        "(and the machine's other work), so it compares methods only roughly.",
+        "",
+        *welch(groups, expected=METHOD_ORDER),
         "",
         "### With SB3 2.x's bootstrap of the value at the time limit (`bootstrap_timeouts = true`)",
         "",
@@ -360,22 +595,43 @@ def write_page(runs: list[Run], out: Path, bootstrap: list[Run], investigation: 
         "",
         "## Figures",
         "",
+        "![all methods](figures/point_mass_all_methods.png)\n\n"
+        "*The paper's appendix figure with every method: (a) evaluation return over epochs, (b) median distance of "
+        "each epoch's dealt contexts to the target gate position (| |pos| − 3 |), (c) to the target gate width "
+        "(|w − 0.5|); mean over seeds, with a 95 % t-band in (a) and a standard-error band in (b, c) (none with "
+        "one seed; a 95 % band in (b, c) reaches 0 wherever some seeds are at the target and some are not, and "
+        "hides the other curves on the log axis). The paper's caption says 95 % intervals, the reference's "
+        "plotting code draws ± 2 standard errors: about our t-band for 10 seeds, narrower than it for 3–5. "
+        "Distances on a symlog axis, linear below 10⁻³. The distance to the nearer gate cannot tell a curriculum "
+        "that deals both target gates from one that deals only one of them (the per-run table's share of contexts "
+        f"at pos > 0 can). The legend gives each method's seed count. {caption('A', runs)}.*",
+        "",
+        "![dealt contexts](figures/point_mass_contexts.png)\n\n"
+        "*The contexts each method dealt in epochs 5, 50, 100 and 195 (its lowest seed), target gates marked: what "
+        f"panels (b) and (c) above summarise by their medians. {caption('contexts', [g[0] for g in groups.values()])}"
+        ".*",
+        "",
         "![evaluation return](figures/pm_returns.png)\n\n"
-        f"*(a) Evaluation return over epochs, mean and 95 % band over seeds. {caption('a')}.*",
+        f"*(a) Evaluation return over epochs, mean and 95 % band over seeds. {caption('a', main_runs)}.*",
         "",
         "![context distance](figures/pm_context_distance.png)\n\n"
         "*(b, c) Median distance of the dealt contexts to the target gate position (| |pos| − 3 |) and width "
-        f"(|w − 0.5|), per epoch, mean over seeds. {caption('b')}.*",
+        f"(|w − 0.5|), per epoch, mean over seeds. {caption('b', main_runs)}.*",
         "",
         "![bonus](figures/pm_bonus.png)\n\n"
         "*(e) Left: CP-DRL's causal-misalignment bonus, the mean over each update's episodes; right: the mean over "
         "each update's episodes of what CURROT ranks and compares with its threshold δ, the return R (CURROT) or "
-        f"R + CM (CP-DRL). Per epoch, mean over seeds. {caption('e')}.*",
+        f"R + CM (CP-DRL). Per epoch, mean over seeds. {caption('e', [r for g in family.values() for r in g])}.*",
         "",
         "![particles](figures/pm_particles.png)\n\n"
-        f"*(d) The particle set of seed 1 at four updates, target gates marked. {caption('d')}.*",
+        "*(d) The particle set of seed 1 at four updates, target gates marked. "
+        f"{caption('d', [g[0] for g in family.values()])}.*",
         "",
         "## Per run",
+        "",
+        "The threshold, `min_ret` and CM-bonus columns are CURROT's and CP-DRL's: – for the curricula without them. "
+        "Success at 195: the share of the 100 target contexts (half of them at each gate) whose episode reached the "
+        "goal. Dealt at pos > 0: the share of the training contexts of those epochs with the gate on the right.",
         "",
         *per_run_table(runs),
         "",

@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import torch
 
 import teacher_service.curricula  # noqa: F401  (registers the curricula)
+from cpdrl.threads import one_compute_thread
 from protocol.episode import Episode
 from protocol.presets import Preset
 from student_worker.contextual import recording
@@ -43,7 +43,7 @@ def run_in_process(
     on_update: Callable[[Curriculum], None] | None = None,
 ) -> tuple[RunRecord, Curriculum, Student]:
     """Train `epochs` epochs of one run; `on_update` sees the curriculum after each distribution update."""
-    torch.set_num_threads(1)
+    one_compute_thread()
     curriculum = make_curriculum(method, preset, seed, **(curriculum_options or {}))
     dealer = ContextDealer(curriculum, window)
     queue = deque(dealer.initial())

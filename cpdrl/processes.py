@@ -7,9 +7,8 @@ import signal
 import threading
 from pathlib import Path
 
-import torch
-
 from cpdrl.config import JobConfig
+from cpdrl.threads import one_compute_thread
 from protocol.runspec import RunSpec
 from protocol.zenoh_config import build_config, open_session
 
@@ -29,7 +28,7 @@ def serve_teacher(
     run continues from its checkpoint and episode log in the job's out directory."""
     from teacher_service.service import TeacherService
 
-    torch.set_num_threads(1)
+    one_compute_thread()
     config = build_config(
         "teacher", listen=listen or job.network.listen, connect=connect or job.network.connect,
         config_file=config_file or job.network.config_file or None, lease_ms=lease_ms,
@@ -54,7 +53,7 @@ def serve_worker(
 ) -> None:
     from student_worker.worker import StudentWorker
 
-    torch.set_num_threads(1)
+    one_compute_thread()
     session = open_session(build_config("worker", connect=connect, config_file=config_file, lease_ms=lease_ms))
     worker = StudentWorker(session, namespace, run_id, preset, Path(out), worker_id=worker_id)
     try:
