@@ -7,6 +7,8 @@ import numpy as np
 
 from protocol.policy import PolicySnapshot
 
+RETURN_KINDS = ("discounted", "undiscounted", "success")  # what Episode.performance knows
+
 
 @dataclass
 class Episode:
@@ -35,12 +37,17 @@ class Episode:
         return int(self.rewards.shape[0])
 
     def performance(self, return_kind: str) -> float:
-        """The return CURROT sees: discounted in Point Mass, undiscounted in BipedalWalker."""
+        """The return CURROT sees: discounted in Point Mass, undiscounted in BipedalWalker, and in Sparse
+        Goal Reaching "success": 1.0 if the episode succeeded, else 0.0. That is the reference's
+        undiscounted return of the maze's info["reward"] (1 at the goal, which ends the episode, 0 before),
+        not of the env's own reward (-1 per step), which SAC learns from."""
         if return_kind == "discounted":
             return float(self.discounted_return)
         if return_kind == "undiscounted":
             return float(self.undiscounted_return)
-        raise ValueError(f"return_kind must be 'discounted' or 'undiscounted', not {return_kind!r}")
+        if return_kind == "success":
+            return 1.0 if self.success else 0.0
+        raise ValueError(f"return_kind must be one of {RETURN_KINDS}, not {return_kind!r}")
 
 
 def discounted_sum(rewards: np.ndarray, gamma: float) -> float:

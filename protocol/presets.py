@@ -24,7 +24,12 @@ class CurrotSettings:
     delta: float  # performance threshold, applied to the return CURROT sees (R, or R + CM)
     epsilon: float  # squared per-particle displacement budget: each particle moves <= sqrt(epsilon)
     wait_until_threshold: bool
-    return_kind: str  # "discounted" (Point Mass) or "undiscounted" (BipedalWalker)
+    return_kind: str  # "discounted" (Point Mass), "undiscounted" (BipedalWalker), "success" (Sparse Goal Reaching)
+    # delta over the run (teacher_service/curricula/delta_schedule.py): "constant" (the reference code) or
+    # "linear", from delta down to delta_final over delta_decay_updates updates (the paper's "decreases").
+    delta_schedule: str = "constant"
+    delta_final: float = 0.0
+    delta_decay_updates: int = 100
 
 
 @dataclass(frozen=True)
@@ -48,6 +53,9 @@ class CPDRLSettings:
     action_latent: int = 16
     transition_hidden: int = 32
     reward_hidden: int = 256
+    # Components of weight 0 add nothing to CM: skip scoring and training them (CM, the other components
+    # and the generator's stream unchanged; their disagreement metrics are nan). False: train all four.
+    skip_zero_weights: bool = True
 
 
 @dataclass(frozen=True)
@@ -184,7 +192,7 @@ class SACSettings:
     buffer_size: int = 2_000_000  # capped at the run's total env steps
     tau: float = 0.005  # polyak 0.995
     learning_starts: int = 10_000  # uniform-random actions first
-    ent_coef: float = 0.005  # fixed, not learned
+    ent_coef: float | str = 0.005  # fixed, not learned; "auto" (SB3's default): learned, from 1.0
     learning_rate: float = 1e-3
     hidden: tuple[int, ...] = (400, 300)
     train_freq: int = 10  # env steps per gradient step
@@ -348,7 +356,103 @@ def _stump_tracks(name: str, height: tuple[float, float]) -> Preset:
 STUMP_TRACKS_TRIVIAL = _stump_tracks("stump_tracks_trivial", (-3.0, 3.0))
 STUMP_TRACKS_INFEASIBLE = _stump_tracks("stump_tracks_infeasible", (0.0, 9.0))
 
-PRESETS: dict[str, Preset] = {p.name: p for p in (POINT_MASS, STUMP_TRACKS_TRIVIAL, STUMP_TRACKS_INFEASIBLE)}
+# --- Sparse Goal Reaching (the CP-DRL paper's appendix "When Causal Signals Fail") ---------------
+# Every constant from the CP-DRL repository's pointmass/deep_sprl/experiments/maze_experiment.py
+# (MazeExperiment) unless said otherwise; docs/ALGORITHM_BASELINES.md, Sparse Goal Reaching, lists them
+# and every difference from psclklnk/currot's version and from the paper.
+
+SPARSE_GOAL_REACHING_SPACE = ContextSpace(
+    names=("x_goal", "y_goal", "tolerance"), lower=(-9.0, -9.0, 0.05), upper=(9.0, 9.0, 18.0)
+)
+SGR_TARGET_TOLERANCE = 0.05  # TARGET_LOWER/UPPER_CONTEXT_BOUNDS: goals in [-9, 9]^2 at tolerance 0.05
+SGR_INITIAL_TOLERANCE = 18.0  # CurrOT's init_samples: goals in [-9, 9]^2 at tolerance 18
+_SGR_GOALS_LB, _SGR_GOALS_UB = np.array([-9.0, -9.0]), np.array([9.0, 9.0])
+
+
+def sparse_goal_reaching_feasible(contexts: np.ndarray) -> np.ndarray:
+    """Row-wise: is each context's goal reachable, inside the outer wall [-7, 7]^2 and outside the central
+    one (-5, 5)^2? MazeEnv._is_feasible, vectorised; it tests the tolerance too, which for the 0.05 of
+    the target (all it is asked about) passes both tests, so only the goal decides."""
+    contexts = np.atleast_2d(np.asarray(contexts, dtype=np.float64))
+    inside_outer = np.all((contexts >= -7.0) & (contexts <= 7.0), axis=-1)
+    in_wall = np.all((contexts > -5.0) & (contexts < 5.0), axis=-1)
+    return inside_outer & ~in_wall
+
+
+def _goals_at(tolerance: float, n: int, rng: np.random.Generator) -> np.ndarray:
+    goals = rng.uniform(_SGR_GOALS_LB, _SGR_GOALS_UB, size=(n, 2))
+    return np.concatenate((goals, np.full((n, 1), tolerance)), axis=1)
+
+
+def sparse_goal_reaching_target(n: int, rng: np.random.Generator) -> np.ndarray:
+    """MazeExperiment.target_sampler: goals uniform in [-9, 9]^2 at tolerance 0.05, including the goals
+    inside the wall and beyond the outer wall, which no policy can reach."""
+    return _goals_at(SGR_TARGET_TOLERANCE, n, rng)
+
+
+def sparse_goal_reaching_initial(n: int, rng: np.random.Generator) -> np.ndarray:
+    """CurrOT's init_samples: goals uniform in [-9, 9]^2 at tolerance 18 (the upper bound)."""
+    return _goals_at(SGR_INITIAL_TOLERANCE, n, rng)
+
+
+def sparse_goal_reaching_evaluation(n: int, rng: np.random.Generator) -> np.ndarray:
+    """MazeSampler: the target rejection-sampled to the feasible goals (the evaluation's and `default`'s)."""
+    accepted: list[np.ndarray] = []
+    count = 0
+    while count < n:
+        draw = sparse_goal_reaching_target(n, rng)
+        draw = draw[sparse_goal_reaching_feasible(draw)]
+        accepted.append(draw)
+        count += draw.shape[0]
+    return np.concatenate(accepted)[:n]
+
+
+SPARSE_GOAL_REACHING = Preset(
+    name="sparse_goal_reaching",
+    env_id="cpdrl/SparseGoalReaching-v0",
+    context_space=SPARSE_GOAL_REACHING_SPACE,
+    state_dim=2,
+    action_dim=2,
+    max_episode_steps=200,
+    context_in_observation=True,
+    gamma=0.995,  # DISCOUNT_FACTOR
+    sample_initial=sparse_goal_reaching_initial,
+    sample_target=sparse_goal_reaching_target,
+    sample_evaluation=sparse_goal_reaching_evaluation,
+    # `default` trains on the MazeSampler as the reference's does; the W2 metric is to the feasible target
+    sample_target_in_bounds=sparse_goal_reaching_evaluation,
+    currot=CurrotSettings(
+        # 500 initial particles, METRIC_EPS 1.5, DELTA 0.6 (currot's file: 0.8), EP_PER_UPDATE 50, CurrOT's
+        # default wait_until_threshold=False; delta on the success signal (use_undiscounted_reward=True of
+        # reward_from_info=True: the undiscounted sum of info["reward"], 1 at the goal, else 0)
+        n_particles=500, n_update=50, delta=0.6, epsilon=1.5, wait_until_threshold=False,
+        return_kind="success",
+    ),
+    # Neither the paper's table nor the code gives SGR weights (run.py's scales default to 0 and no SGR
+    # command is shipped): Point Mass's, the only ones the fork's pointmass/ code documents (--t_scale 10),
+    # multiplicative (run.py's --aligned False). docs/ALGORITHM_BASELINES.md says why.
+    cp_drl=CPDRLSettings(weights={"state": 0.0, "action": 0.0, "transition": 10.0, "reward": 0.0}),
+    learner="sac",
+    sac=SACSettings(
+        # create_learner_params' sac row and the common row (gamma, ACHI_NET: 3 x 128 ReLU); SB3's defaults
+        # for the rest (tau 0.005, one gradient step per train_freq steps, ent_coef and target entropy "auto")
+        gamma=0.995, batch_size=512, buffer_size=200_000, tau=0.005, learning_starts=1000, ent_coef="auto",
+        learning_rate=3e-4, hidden=(128, 128, 128), train_freq=5, gradient_steps=1,
+    ),
+    epoch_steps=10_000,  # STEPS_PER_ITER
+    epochs=400,  # timesteps = 400 * STEPS_PER_ITER
+    # evaluate_learner: the checkpoints of iterations 0, 10, ..., 390 (save_interval 10), 200 episodes
+    # each on MazeSampler goals, the stochastic policy; the reported figure is the success rate
+    eval_every=10,
+    eval_at_end=False,
+    eval_episodes=200,
+    eval_deterministic=False,
+    eval_return_kind="undiscounted",  # evaluations.csv's `return`: the env's (-1 per step); success_rate beside it
+)
+
+PRESETS: dict[str, Preset] = {
+    p.name: p for p in (POINT_MASS, STUMP_TRACKS_TRIVIAL, STUMP_TRACKS_INFEASIBLE, SPARSE_GOAL_REACHING)
+}
 
 
 def get_preset(name: str) -> Preset:

@@ -71,8 +71,9 @@ def make_ppo(env: gym.Env | VecEnv, settings: PPOSettings, seed: int) -> PPO:
 
 
 def make_sac(env: gym.Env | VecEnv, settings: SACSettings, seed: int, total_steps: int) -> SAC:
-    """ReLU MLPs of `hidden` sizes for the actor and both critics, a fixed entropy coefficient, and
-    one gradient step per `train_freq` env steps; the replay buffer never outgrows the run."""
+    """ReLU MLPs of `hidden` sizes for the actor and both critics, a fixed entropy coefficient (or SB3's
+    learned one, "auto"), and one gradient step per `train_freq` env steps; the replay buffer never
+    outgrows the run."""
     return SAC(
         "MlpPolicy",
         env,
@@ -84,7 +85,7 @@ def make_sac(env: gym.Env | VecEnv, settings: SACSettings, seed: int, total_step
         gamma=settings.gamma,
         train_freq=(settings.train_freq, "step"),
         gradient_steps=settings.gradient_steps,
-        ent_coef=float(settings.ent_coef),
+        ent_coef=settings.ent_coef if isinstance(settings.ent_coef, str) else float(settings.ent_coef),
         policy_kwargs=dict(net_arch=list(settings.hidden)),
         seed=seed,
         device="cpu",

@@ -72,6 +72,9 @@ class MLPEnsemble(nn.Module):
         predictions = self(inputs)
         return predictions.detach(), _member_mse_sum(predictions, targets)
 
+    def draw_noise(self, rows: int, generator: torch.Generator) -> None:
+        """It draws none (the VAEs' counterpart, for a skipped step)."""
+
 
 class BetaVAEEnsemble(nn.Module):
     """Single-linear-layer beta-VAEs; every member draws its own reparameterisation noise (2.6)."""
@@ -115,9 +118,13 @@ class BetaVAEEnsemble(nn.Module):
             return (squared + self.beta * kl) / rows
         return squared / recon[0].numel() + kl
 
+    def draw_noise(self, rows: int, generator: torch.Generator) -> Tensor:
+        """The reparameterisation noise of one pass over `rows` rows, [K, rows, latent]."""
+        return torch.randn(self.members, rows, self.latent, generator=generator)
+
     def predict_and_loss(self, inputs: Tensor, targets: Tensor, generator: torch.Generator) -> tuple[Tensor, Tensor]:
         """One sampled forward pass gives the training loss and, by default, the prediction too."""
-        noise = torch.randn(self.members, inputs.shape[-2], self.latent, generator=generator)
+        noise = self.draw_noise(inputs.shape[-2], generator)
         recon, mu, logvar, sigma = self(inputs, noise)
         if self.prediction_kind == "sample":
             predictions = recon.detach()
@@ -178,6 +185,10 @@ class CausalEnsembles:
             raise ValueError("the disagreement (an unbiased std over members) needs at least 2 members")
         vae = dict(loss=settings.vae_loss, prediction=settings.vae_prediction, beta=settings.beta)
         self.settings, self.generator = settings, generator
+        # Components whose weight is 0 add nothing to CM: with skip_zero_weights they are neither scored nor
+        # trained (their D is nan), and a skipped VAE still draws its noise, so the generator's stream is
+        # unchanged and every other component computes exactly what it did (Adam is elementwise).
+        self.skipped = frozenset(c for c in COMPONENTS if settings.skip_zero_weights and settings.weights[c] == 0)
         self.models = nn.ModuleDict({  # built, and so initialised from the generator, in training order
             "state": BetaVAEEnsemble(k, state_dim, settings.state_latent, generator, **vae),
             "transition": MLPEnsemble(k, joint, settings.transition_hidden, state_dim, generator),
@@ -197,6 +208,10 @@ class CausalEnsembles:
         scores: dict[str, float] = {}
         losses: list[Tensor] = []
         for name in COMPONENTS:
+            if name in self.skipped:
+                self.models[name].draw_noise(data[name][0].shape[-2], self.generator)
+                scores[name] = float("nan")
+                continue
             predictions, loss = self.models[name].predict_and_loss(*data[name], self.generator)
             scores[name] = disagreement(predictions)
             losses.append(loss)

@@ -14,11 +14,13 @@ from teacher_service.ensembles import CausalEnsembles
 
 
 def causal_misalignment(disagreements: dict[str, float], settings: CPDRLSettings) -> float:
-    """CM = sum_i w_i * D_i (multiplicative, the paper) or sum_i w_i / D_i (divisive, the BW code)."""
+    """CM = sum_i w_i * D_i (multiplicative, the paper) or sum_i w_i / D_i (divisive, the BW code), over
+    the components of nonzero weight (a zero term adds exactly 0.0; a skipped component's D is nan)."""
+    weighted = [c for c in COMPONENTS if settings.weights[c] != 0]
     if settings.combination == "multiplicative":
-        return float(sum(settings.weights[c] * disagreements[c] for c in COMPONENTS))
+        return float(sum(settings.weights[c] * disagreements[c] for c in weighted))
     if settings.combination == "divisive":
-        return float(sum(settings.weights[c] / disagreements[c] for c in COMPONENTS))
+        return float(sum(settings.weights[c] / disagreements[c] for c in weighted))
     raise ValueError(f"combination must be 'multiplicative' or 'divisive', not {settings.combination!r}")
 
 

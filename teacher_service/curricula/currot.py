@@ -8,6 +8,7 @@ import numpy as np
 from protocol.episode import Episode
 from protocol.presets import CurrotSettings, Preset
 from teacher_service.curricula.base import Curriculum, generators
+from teacher_service.curricula.delta_schedule import scheduled_delta
 from teacher_service.curricula.interpolation import update_particles
 from teacher_service.curricula.nadaraya_watson import NadarayaWatson
 from teacher_service.curricula.success_buffer import SuccessBuffer
@@ -74,7 +75,8 @@ class Currot(Curriculum):
 
     def update_distribution(self, contexts: np.ndarray, returns: np.ndarray) -> None:
         n = self.settings.n_particles
-        delta = self.settings.delta
+        delta = scheduled_delta(self.settings, self.version)
+        self.success_buffer.delta = delta
         fail_c, fail_r = self.success_buffer.update(contexts, returns, self.preset.sample_target(n, self.rng))
         if self.threshold_reached:
             self.fail_contexts = np.concatenate((self.fail_contexts, fail_c))[-n:]
@@ -108,7 +110,7 @@ class Currot(Curriculum):
                 self.rng,
             )
         self.version += 1
-        self._metrics = self._update_metrics(returns, avg_perf)
+        self._metrics = {**self._update_metrics(returns, avg_perf), "curriculum/delta": delta}
 
     def _update_metrics(self, returns: np.ndarray, avg_perf: float) -> dict[str, float]:
         in_use = self.contexts_in_use()

@@ -24,6 +24,9 @@ TYPE_NAMES = {int: "an int", float: "a number", bool: "true or false"}
 MAX_ACL_BINS = 1000  # per dimension: 10^6 arms in 2-d, 8 MB of weights
 MAX_VDS_REPLAY = 2_000_000  # transitions: 128 MB of float32 on Point Mass (16 numbers each)
 MAX_VDS_SAMPLES = 100_000  # candidates per update: 256 MB per hidden layer of activations at 5 x 128
+# What CURROT (and CP-DRL) may rank by, protocol.episode.RETURN_KINDS: "success" is 1.0 for an episode that
+# succeeded, else 0.0 (Sparse Goal Reaching's delta applies to it); the other methods know the first two only.
+ReturnKind = Literal["discounted", "undiscounted", "success"]
 
 
 @dataclass(frozen=True)
@@ -68,8 +71,15 @@ class CurrotSwitches(Switches):
     """Squared per-particle displacement budget per update."""
     wait_until_threshold: bool
     """Keep the initial distribution until the particles' predicted performance reaches delta."""
-    return_kind: Literal["discounted", "undiscounted"]
-    """Which return of an episode CURROT ranks by."""
+    return_kind: ReturnKind
+    """Which return of an episode CURROT ranks by; "success": 1.0 if it succeeded, else 0.0."""
+    delta_schedule: Literal["constant", "linear"]
+    """delta over the run: constant (the reference code), or linear from delta to delta_final (the paper's
+    "decreases over time"; it gives no schedule, this one is the project's)."""
+    delta_final: float
+    """With the linear schedule: the threshold reached after delta_decay_updates updates, then kept."""
+    delta_decay_updates: int
+    """With the linear schedule: updates over which delta falls to delta_final."""
 
     @classmethod
     def defaults(cls, preset: Preset) -> dict[str, Any]:
@@ -84,6 +94,10 @@ class CurrotSwitches(Switches):
             yield "delta", f"must be finite, not {self.delta}"
         if not (math.isfinite(self.epsilon) and self.epsilon > 0):
             yield "epsilon", f"must be finite and above 0, not {self.epsilon}"
+        if self.delta_schedule == "linear" and not (math.isfinite(self.delta_final) and self.delta_final <= self.delta):
+            yield "delta_final", f"must be finite and at most delta ({self.delta}), not {self.delta_final}"
+        if self.delta_decay_updates < 1:
+            yield "delta_decay_updates", f"must be at least 1, not {self.delta_decay_updates}"
 
     def currot_settings(self) -> CurrotSettings:
         return CurrotSettings(**{f.name: getattr(self, f.name) for f in fields(CurrotSettings)})
@@ -128,6 +142,8 @@ class CPDRLSwitches(CurrotSwitches):
     """Hidden width of the transition models."""
     reward_hidden: int
     """Hidden width of the reward models."""
+    skip_zero_weights: bool
+    """Neither score nor train the components of weight 0 (CM unchanged; their disagreements go unmeasured)."""
 
     @classmethod
     def defaults(cls, preset: Preset) -> dict[str, Any]:

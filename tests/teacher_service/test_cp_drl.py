@@ -107,3 +107,31 @@ def test_bonus_pairing_controls_keep_the_bonus_level_and_drop_its_link_to_the_co
 def test_unknown_bonus_pairing_is_refused():
     with pytest.raises(ValueError, match="bonus_pairing"):
         make_curriculum("cp_drl", POINT_MASS, seed=0, bonus_pairing="random")
+
+
+def test_skipping_zero_weight_components_changes_neither_cm_nor_any_rng_stream():
+    """Point Mass weighs only the transition models: with the skip (the default) the other three are neither
+    scored nor trained, and the particles, every bonus, the numpy RNGs, the torch generator and the
+    transition models come out exactly as when all four train (skip_zero_weights = false)."""
+    rng = np.random.default_rng(3)
+    skipping = make_curriculum("cp_drl", POINT_MASS, seed=0, n_particles=20, n_update=5, wait_until_threshold=False)
+    training = make_curriculum("cp_drl", POINT_MASS, seed=0, n_particles=20, n_update=5, wait_until_threshold=False,
+                               skip_zero_weights=False)
+    assert skipping.ensembles.skipped == {"state", "action", "reward"} and not training.ensembles.skipped
+    for i in range(23):
+        context = skipping.sample(i)
+        assert np.array_equal(context, training.sample(i))
+        episode = random_episode(rng, context, t=int(rng.integers(2, 30)))
+        skipping.update(i, episode)
+        training.update(i, copy.deepcopy(episode))
+    assert skipping.version == training.version == 4
+    assert np.array_equal(skipping.particles, training.particles)
+    assert skipping.batch_bonus == training.batch_bonus and skipping.pending_returns == training.pending_returns
+    assert skipping.rng.bit_generator.state == training.rng.bit_generator.state
+    assert bool((skipping.ensembles.generator.get_state() == training.ensembles.generator.get_state()).all())
+    for a, b in zip(skipping.ensembles.models["transition"].parameters(),
+                    training.ensembles.models["transition"].parameters()):
+        assert bool((a == b).all())
+    metrics = skipping.metrics()
+    assert np.isnan(metrics["cp_drl/disagreement_state"]) and metrics["cp_drl/disagreement_transition"] > 0
+    assert metrics["cp_drl/causal_misalignment"] == training.metrics()["cp_drl/causal_misalignment"]

@@ -20,7 +20,8 @@ WEIGHTS = {"state": 0.0, "action": 0.0, "transition": 10.0, "reward": 0.0}
 
 
 def make_settings(**overrides) -> CPDRLSettings:
-    return CPDRLSettings(weights=WEIGHTS, **overrides)
+    """Point Mass's weights with all four components trained (these tests are of the ensembles themselves)."""
+    return CPDRLSettings(weights=WEIGHTS, **{"skip_zero_weights": False, **overrides})
 
 
 def make_ensembles(seed: int, **overrides) -> CausalEnsembles:
