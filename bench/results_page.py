@@ -10,7 +10,8 @@ from pathlib import Path
 
 POINT_MASS = "# Point Mass: our implementation against the paper"  # bench/reproduce_point_mass.py
 STUMP_TRACKS = "# BipedalWalker stump tracks (SAC): reduced-budget comparison"  # bench/reproduce_stump_tracks.py
-TITLES = (POINT_MASS, STUMP_TRACKS)  # the order on the page
+PROBE = "# Disagreement probe: what each component's disagreement follows"  # bench/probe_report.py
+TITLES = (POINT_MASS, STUMP_TRACKS, PROBE)  # the order on the page
 
 
 def sections(page: str) -> dict[str, str]:

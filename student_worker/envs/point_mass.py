@@ -3,6 +3,10 @@
 The context c = [gate_pos, gate_width] is set per episode through reset(options={"context": c}) and is
 appended to the observation, since the policy observes it. The dynamics run on plain Python floats
 because a numpy sub-step loop is about 8x slower (STACK.md); friction is 0 in the 2-D variant.
+
+`action_gain` (a constructor argument, not part of the context; default 1, the paper's env) multiplies the
+clipped action before it accelerates the point: a change of the dynamics outside the context, which
+`cpdrl probe` varies (cpdrl/probe.py).
 """
 from __future__ import annotations
 
@@ -52,8 +56,11 @@ class PointMassEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, default_context: Sequence[float] = EASY_CONTEXT) -> None:
+    def __init__(self, default_context: Sequence[float] = EASY_CONTEXT, action_gain: float = 1.0) -> None:
         self.default_context = validate_context(default_context)
+        if not (math.isfinite(action_gain) and action_gain > 0.0):
+            raise ValueError(f"Point Mass action_gain must be finite and > 0, got {action_gain}")
+        self.action_gain = float(action_gain)
         self.action_space = spaces.Box(-ACTION_LIMIT, ACTION_LIMIT, shape=(2,), dtype=np.float32)
         inf = np.inf
         self.observation_space = spaces.Box(
@@ -76,8 +83,9 @@ class PointMassEnv(gym.Env):
         return self._observation(), {"state": np.array(self._state)}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        ax = _clip(float(action[0]), ACTION_LIMIT)
-        ay = _clip(float(action[1]), ACTION_LIMIT)
+        # x * 1.0 == x exactly: the default gain leaves every trajectory bit for bit as it was
+        ax = self.action_gain * _clip(float(action[0]), ACTION_LIMIT)
+        ay = self.action_gain * _clip(float(action[1]), ACTION_LIMIT)
         gate_pos, gate_width = self.context
         noise = self.np_random.normal(0.0, NOISE_STD, size=(SUB_STEPS, 2)).tolist()
         x, vx, y, vy = self._state

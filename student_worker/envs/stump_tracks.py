@@ -4,6 +4,10 @@ Only the terrain generator is replaced; walker, physics, observation, reward and
 BipedalWalker's own, which match TeachMyAgent's `old_classic_bipedal` embodiment. The context
 c = [stump_height, stump_spacing] is set per episode through reset(options={"context": c}) and is not
 part of the observation: the walker only perceives stumps through its lidar.
+
+`motor_torque` (a constructor argument, not part of the context; default BipedalWalker's 80) is the joints'
+maximal torque at |a| = 1: a change of the dynamics outside the context, which `cpdrl probe` varies
+(cpdrl/probe.py). The reward's torque cost still counts the commanded |a| at BipedalWalker's 80.
 """
 from __future__ import annotations
 
@@ -13,6 +17,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from gymnasium.envs.box2d.bipedal_walker import (
     FPS,
+    MOTORS_TORQUE,
     TERRAIN_HEIGHT,
     TERRAIN_LENGTH,
     TERRAIN_STARTPAD,
@@ -34,6 +39,20 @@ class Stump(NamedTuple):
     x: float  # left edge
     width: float
     height: float
+
+
+class _TorqueScaledJoint:
+    """A Box2D revolute joint whose maxMotorTorque is `scale` times what BipedalWalker.step sets."""
+
+    def __init__(self, joint: Any, scale: float) -> None:
+        object.__setattr__(self, "_joint", joint)
+        object.__setattr__(self, "_scale", scale)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._joint, name)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        setattr(self._joint, name, value * self._scale if name == "maxMotorTorque" else value)
 
 
 def validate_context(context: Any) -> tuple[float, float]:
@@ -58,10 +77,13 @@ class StumpTracksEnv(BipedalWalker):
 
     metadata = {"render_modes": [], "render_fps": FPS}
 
-    def __init__(self, default_context: Sequence[float] = EASY_CONTEXT) -> None:
+    def __init__(self, default_context: Sequence[float] = EASY_CONTEXT, motor_torque: float = MOTORS_TORQUE) -> None:
+        if not (np.isfinite(motor_torque) and motor_torque > 0.0):
+            raise ValueError(f"Stump Tracks motor_torque must be finite and > 0, got {motor_torque}")
         super().__init__(render_mode=None, hardcore=False)
-        EzPickle.__init__(self, default_context)
+        EzPickle.__init__(self, default_context, motor_torque)
         self.default_context = validate_context(default_context)
+        self.motor_torque = float(motor_torque)
         self.context = self.default_context
         self.stumps: list[Stump] = []
         self.episode_return = 0.0
@@ -75,6 +97,9 @@ class StumpTracksEnv(BipedalWalker):
         else:
             self.context = self.default_context
         obs, _ = super().reset(seed=seed)
+        if self.motor_torque != MOTORS_TORQUE:  # the default keeps BipedalWalker's own joints untouched
+            # after the settling step, whose zero action asks for zero torque at any scale
+            self.joints = [_TorqueScaledJoint(joint, self.motor_torque / MOTORS_TORQUE) for joint in self.joints]
         self.episode_return = 0.0  # the settling step is not part of the episode
         return obs, {"state": obs.astype(np.float64)}
 

@@ -154,3 +154,28 @@ def test_check_env_passes():
     env = gym.make(POINT_MASS_ID)
     check_env(env.unwrapped)
     check_env(env)
+
+
+def test_action_gain_defaults_to_one_and_multiplies_the_clipped_action():
+    """The probe's factor outside the context (cpdrl/probe.py); the registered env keeps gain 1."""
+    assert PointMassEnv().action_gain == 1.0 and gym.make(POINT_MASS_ID).unwrapped.action_gain == 1.0
+    assert gym.make(POINT_MASS_ID, action_gain=3.0).unwrapped.action_gain == 3.0
+
+    def stepped(gain: float, action: list[float]) -> np.ndarray:
+        env = PointMassEnv(action_gain=gain)
+        env.reset(seed=0, options={"context": (0.0, 8.0)})
+        env.np_random = FixedNoise((1.0, 0.0))
+        return env.step(np.array(action))[4]["state"]
+
+    # gain 2 on -5 is the default's -10 (the hand-computed step of test_euler_uses_old_velocity...)
+    np.testing.assert_allclose(stepped(2.0, [0.0, -5.0]), [0.0045, 0.1, 3.0 - 0.0675, -1.5], atol=1e-12)
+    # clipped to -10 first, then doubled: vy_k = -0.3 k, y = 3 - 0.01 * 0.3 * 45
+    np.testing.assert_allclose(stepped(2.0, [0.0, -1e6]), [0.0045, 0.1, 3.0 - 0.135, -3.0], atol=1e-12)
+    np.testing.assert_array_equal(stepped(1.0, [0.3, -7.0]), env_at((0.0, 0.0, 3.0, 0.0), (0.0, 8.0), (1.0, 0.0))
+                                  .step(np.array([0.3, -7.0]))[4]["state"])
+
+
+@pytest.mark.parametrize("gain", [0.0, -1.0, np.nan, np.inf])
+def test_invalid_action_gain_rejected(gain):
+    with pytest.raises(ValueError, match="action_gain"):
+        PointMassEnv(action_gain=gain)

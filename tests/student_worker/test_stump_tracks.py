@@ -214,3 +214,32 @@ def test_invalid_context_rejected(context):
 def test_check_env_passes():
     env = gym.make(STUMP_TRACKS_ID)
     check_env(env.unwrapped)
+
+
+def test_motor_torque_defaults_to_bipedal_walkers_and_scales_the_joints_torque():
+    """The probe's factor outside the context (cpdrl/probe.py); the registered env keeps 80 and its own joints."""
+    from Box2D import b2RevoluteJoint
+
+    action = np.array([0.5, -0.25, 1.0, 2.0], dtype=np.float32)
+    torques = {}
+    trajectories = {}
+    for torque in (80.0, 160.0):
+        env = StumpTracksEnv(motor_torque=torque)
+        env.reset(seed=4, options={"context": [1.0, 2.0]})
+        observations = [env.step(action)[0] for _ in range(20)]
+        joints = [getattr(joint, "_joint", joint) for joint in env.joints]
+        assert all(isinstance(joint, b2RevoluteJoint) for joint in joints)
+        torques[torque] = [joint.GetMaxMotorTorque() for joint in joints]
+        trajectories[torque] = np.stack(observations)
+    assert torques == {80.0: [40.0, 20.0, 80.0, 80.0], 160.0: [80.0, 40.0, 160.0, 160.0]}
+    assert not np.allclose(trajectories[80.0], trajectories[160.0])
+    default = StumpTracksEnv()
+    default.reset(seed=4)
+    assert default.motor_torque == 80.0 and gym.make(STUMP_TRACKS_ID).unwrapped.motor_torque == 80.0
+    assert all(type(joint) is b2RevoluteJoint for joint in default.joints)  # untouched at the default
+
+
+@pytest.mark.parametrize("torque", [0.0, -80.0, np.nan])
+def test_invalid_motor_torque_rejected(torque):
+    with pytest.raises(ValueError, match="motor_torque"):
+        StumpTracksEnv(motor_torque=torque)
