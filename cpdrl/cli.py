@@ -1,4 +1,4 @@
-"""The command line: `cpdrl run | sweep | teacher | worker | router | status | eval | plot`."""
+"""The command line: `cpdrl run | sweep | teacher | worker | router | status | eval | plot | probe`."""
 from __future__ import annotations
 
 import argparse
@@ -14,6 +14,9 @@ from protocol.keys import DEFAULT_NAMESPACE
 from protocol.messages import Limits, Status, from_bytes, limits_for
 from protocol.presets import PRESETS, get_preset
 from protocol.zenoh_config import DEFAULT_ENDPOINT
+
+PROBE_PRESETS = ("point_mass", "stump_tracks_trivial")  # cpdrl/probe.py's PRESETS (here: --help loads no torch)
+PROBE_OUT = "results/probe"
 
 
 def _ints(text: str) -> list[int]:
@@ -60,7 +63,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     job = _job(args)
     results = Path(args.results or f"results/{job.preset}")
-    return Launcher(job, lease_ms=args.lease_ms, results=results, resume=args.resume).run()
+    return Launcher(job, lease_ms=args.lease_ms, results=results, resume=args.resume, listen=args.listen).run()
 
 
 def cmd_teacher(args: argparse.Namespace) -> int:
@@ -93,14 +96,24 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
+    if not args.run:  # a pulling worker: it leases the job's waiting runs one after another
+        from cpdrl.processes import serve_puller
+
+        if args.lease:
+            raise SystemExit("cpdrl worker: --lease goes with --run")
+        return serve_puller(
+            args.namespace, [args.preset] if args.preset else sorted(PRESETS), _connect(args), args.out,
+            config_file=args.zenoh_config, lease_ms=args.lease_ms, worker_id=args.worker_id, verbose=args.verbose,
+            teacher_timeout_s=args.teacher_timeout,
+        )
     from cpdrl.processes import serve_worker
     from student_worker import EXIT_REFUSED
     from student_worker.worker import WorkerRefused
 
     try:
         serve_worker(
-            args.namespace, args.run, args.preset, _connect(args), args.out,
-            config_file=args.zenoh_config, lease_ms=args.lease_ms, worker_id=args.worker_id,
+            args.namespace, args.run, args.preset or "point_mass", _connect(args), args.out,
+            config_file=args.zenoh_config, lease_ms=args.lease_ms, worker_id=args.worker_id, lease_id=args.lease or "",
         )
     except WorkerRefused as refusal:
         print(f"cpdrl worker: {refusal}", file=sys.stderr)
@@ -171,6 +184,33 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _seed_count(text: str) -> int:
+    """--seeds of `cpdrl probe`: a number of seeds N (seeds 1..N)."""
+    try:
+        count = int(text)
+    except ValueError:
+        count = 0
+    if count < 1:
+        raise argparse.ArgumentTypeError(f"a number of seeds N >= 1 (it runs seeds 1..N), not {text!r}")
+    return count
+
+
+def cmd_probe(args: argparse.Namespace) -> int:
+    from cpdrl.probe import AnalysisModels, run_probe
+    from cpdrl.threads import one_compute_thread
+
+    one_compute_thread()
+    models = AnalysisModels(normalise=not args.raw)
+    command = f"cpdrl probe --preset {args.preset} --seeds {args.seeds}"
+    command += f" --out {args.out}" if args.out != PROBE_OUT else ""
+    command += " --raw" if args.raw else ""
+    progress = lambda line: print(line, flush=True)  # noqa: E731
+    for path in run_probe(args.preset, args.seeds, Path(args.out), models, command, progress):
+        print(f"cpdrl: wrote {path}")
+    return 0
+
+
+
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="cpdrl", description="Causal-Paced Deep RL curricula over Zenoh")
     top.add_argument("-v", "--verbose", action="store_true", help="log every message decision")
@@ -197,6 +237,9 @@ def parser() -> argparse.ArgumentParser:
     job_options(sweep)
     sweep.add_argument("--results", help="where run records go (default results/<preset>)")
     sweep.add_argument("--resume", action="store_true", help="continue interrupted runs instead of restarting them")
+    sweep.add_argument("--listen", action="append",
+                       help="serve pulling workers of any host on this endpoint (e.g. tcp/0.0.0.0:7447) instead of "
+                            "starting local workers; records are written here as their runs finish")
     sweep.set_defaults(func=cmd_sweep)
 
     teacher = sub.add_parser("teacher", help="the teacher half, for multi-host runs")
@@ -215,16 +258,23 @@ def parser() -> argparse.ArgumentParser:
     router.add_argument("--zenoh-config", help="e.g. deploy/zenoh/router.json5")
     router.set_defaults(func=cmd_router)
 
-    worker = sub.add_parser("worker", help="one student worker, serving one run")
-    worker.add_argument("--run", required=True, help="run id, e.g. point_mass-cp_drl-s1")
-    worker.add_argument("--preset", default="point_mass")
+    worker = sub.add_parser("worker", help="a student worker: one run (--run), or pulling the job's runs")
+    worker.add_argument("--run", help="run id, e.g. point_mass-cp_drl-s1; without it the worker pulls: it asks the "
+                                      "teacher for the next waiting run, trains it in a new process, and asks again "
+                                      "until the job is done")
+    worker.add_argument("--preset", help="the run's preset (default point_mass); pulling: only runs of this preset "
+                                         "(default: any)")
     worker.add_argument("--namespace", default=DEFAULT_NAMESPACE)
     worker.add_argument("--connect", action="append", help=f"teacher or router endpoint (default {DEFAULT_ENDPOINT})")
     worker.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/); multicast stays off")
     worker.add_argument("--out", default="runs/worker", help="where student checkpoints go")
     worker.add_argument("--worker-id",
-                        help="default: <host>-<run id>, stable across restarts (a restarted worker finds its spool)")
+                        help="default: <host>-<run id>, stable across restarts (a restarted worker finds its spool); "
+                             "pulling: the puller's own id (default <host>-<pid>), its runs' workers keep the default")
     worker.add_argument("--lease-ms", type=int)
+    worker.add_argument("--teacher-timeout", type=float,
+                        help="pulling: give up after this many seconds without an answering teacher (default 600)")
+    worker.add_argument("--lease", help=argparse.SUPPRESS)  # the lease a pulling worker's child confirms
     worker.set_defaults(func=cmd_worker)
 
     status = sub.add_parser("status", help="the runs a teacher is serving, from its status messages")
@@ -245,6 +295,16 @@ def parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="evaluation and curriculum plots of a job's run directories")
     plot.add_argument("out", help="the job's output directory")
     plot.set_defaults(func=cmd_plot)
+
+    probe = sub.add_parser("probe", help="the paper's disagreement analysis: each component's disagreement on tasks "
+                                         "changing one causal factor by growing amounts (cpdrl/probe.py)")
+    probe.add_argument("--preset", required=True, choices=PROBE_PRESETS)
+    probe.add_argument("--seeds", type=_seed_count, default=3, help="a number of seeds N: seeds 1..N (default 3)")
+    probe.add_argument("--out", default=PROBE_OUT, help=f"for probe_<preset>.csv, .png, .json (default {PROBE_OUT})")
+    probe.add_argument("--raw", action="store_true",
+                       help="unnormalised model inputs (the teacher's); default: put in [-1, 1] by fixed bounds, as "
+                            "CausalWorld hands the paper's script its observations and actions")
+    probe.set_defaults(func=cmd_probe)
     return top
 
 

@@ -2,6 +2,10 @@
 
 Workers are started with subprocess (never fork: STACK.md), one per run, `workers` at a time; one that
 dies is started again for its run. Progress comes from the teacher's status messages.
+
+With `listen` (`cpdrl sweep --listen ENDPOINT`) only the teacher starts, listening there, and pulling
+workers of any host (`cpdrl worker --connect ENDPOINT`) lease the runs; a run is done when the teacher
+writes its FINISHED_FILE (its pulling worker reported it finished) or stops it (failed).
 """
 from __future__ import annotations
 
@@ -24,9 +28,11 @@ from protocol.presets import get_preset
 from protocol.runspec import RunSpec
 from protocol.zenoh_config import build_config, open_session
 from student_worker import EXIT_REFUSED
+from teacher_service.leases import FINISHED_FILE
 
 MAX_RESTARTS = 20
 PROGRESS_EVERY_S = 10.0
+LINGER_S = 5.0  # listen: the teacher stays this long after the last run, for idle pullers to hear `job_done`
 
 
 def free_loopback_endpoint() -> str:
@@ -41,11 +47,13 @@ def _cpdrl(*args: str) -> list[str]:
 
 class Launcher:
     def __init__(
-        self, job: JobConfig, lease_ms: int | None = None, results: Path | None = None, resume: bool = False
+        self, job: JobConfig, lease_ms: int | None = None, results: Path | None = None, resume: bool = False,
+        listen: list[str] | None = None,
     ) -> None:
         """With `results`, each finished run's record goes there, and runs already recorded are skipped.
         With `resume`, the teacher continues every started run from its checkpoint and episode log, and
-        each worker from its spool and learner checkpoint."""
+        each worker from its spool and learner checkpoint. With `listen`, the teacher listens on these
+        endpoints for pulling workers and no local worker starts."""
         self.job = job
         self.resume = resume
         self.results = results
@@ -56,7 +64,9 @@ class Launcher:
         self.started: dict[str, float] = {}
         self.finished: list[str] = []
         self.failed: dict[str, str] = {}  # run -> why it was given up; the other runs go on
-        self.endpoint = job.network.listen[0] if job.network.listen else free_loopback_endpoint()
+        self.listen = list(listen or [])
+        listen_on = self.listen or job.network.listen
+        self.endpoint = listen_on[0] if listen_on else free_loopback_endpoint()
         self.out = Path(job.out)
         self.lease_ms = lease_ms
         self.restarts: Counter[str] = Counter()
@@ -71,10 +81,11 @@ class Launcher:
             recorded = JobConfig.from_dict(json.loads(job_file.read_text()))
             if recorded.runs() != self.job.runs():
                 raise SystemExit(f"--resume: {job_file} describes other runs than this job; refusing to mix them")
-            command = ["teacher", "--resume", str(self.out), "--listen", self.endpoint]
+            command = ["teacher", "--resume", str(self.out)]
         else:
             job_file.write_text(json.dumps(self.job.to_dict(), indent=2, sort_keys=True))
-            command = ["teacher", "--job-json", str(job_file), "--listen", self.endpoint]
+            command = ["teacher", "--job-json", str(job_file)]
+        command += [arg for endpoint in self.listen or [self.endpoint] for arg in ("--listen", endpoint)]
         command += [arg for run_id in self.specs for arg in ("--only", run_id)]
         return _cpdrl(*command, *(["--lease-ms", str(self.lease_ms)] if self.lease_ms else []))
 
@@ -91,7 +102,7 @@ class Launcher:
                   f"skipped: {', '.join(self.skipped)}")
         if not self.specs:
             return 0
-        pending = deque(self.specs)
+        pending = deque() if self.listen else deque(self.specs)  # listen: pulling workers lease them
         self.teacher = subprocess.Popen(self.teacher_command())
         statuses: queue.Queue[bytes] = queue.Queue()
         session = open_session(build_config("worker", connect=[self.endpoint.replace("0.0.0.0", "127.0.0.1")]))
@@ -100,12 +111,16 @@ class Launcher:
         )
         limits = limits_for(get_preset(self.job.preset))
         next_progress = time.monotonic() + PROGRESS_EVERY_S
-        print(f"cpdrl: teacher on {self.endpoint}, {len(self.specs)} runs, {self.job.workers} side by side, "
-              f"out {self.out}")
+        if self.listen:
+            print(f"cpdrl: teacher on {', '.join(self.listen)}, {len(self.specs)} runs for pulling workers "
+                  f"(cpdrl worker --connect {self.endpoint} --namespace {self.job.namespace}), out {self.out}")
+        else:
+            print(f"cpdrl: teacher on {self.endpoint}, {len(self.specs)} runs, {self.job.workers} side by side, "
+                  f"out {self.out}")
         interrupted = threading.Event()  # set by Ctrl-C / SIGTERM; checked before anything else
         previous = {sig: signal.signal(sig, lambda *_: interrupted.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
-            while (pending or self.workers) and not interrupted.is_set():
+            while (pending or self.workers or (self.listen and self.unsettled())) and not interrupted.is_set():
                 if self.teacher.poll() is not None:
                     if interrupted.wait(0.5):  # the teacher got the same Ctrl-C first
                         break
@@ -122,6 +137,8 @@ class Launcher:
                         self.status[status.run_id] = status
                     except ValueError:
                         pass  # the launcher only displays status; a bad one is not worth stopping for
+                if self.listen:
+                    self._collect_leased()
                 if time.monotonic() >= next_progress:
                     self.print_progress()
                     next_progress = time.monotonic() + PROGRESS_EVERY_S
@@ -130,6 +147,10 @@ class Launcher:
                 print("cpdrl: interrupted; stopping the workers and the teacher (checkpoints are written)")
                 return 130
             self.print_progress()
+            if self.listen:
+                print(f"cpdrl: every run is done; the teacher stays {LINGER_S:.0f} s for pulling workers to hear it")
+                sys.stdout.flush()
+                interrupted.wait(LINGER_S)
             for run_id, reason in self.failed.items():
                 print(f"cpdrl: {run_id} did not finish: {reason}", file=sys.stderr)
             return 1 if self.failed else 0
@@ -149,11 +170,7 @@ class Launcher:
                 continue
             del self.workers[run_id]
             if code == 0:
-                self.finished.append(run_id)
-                wall = time.monotonic() - self.started[run_id]
-                print(f"cpdrl: {run_id} finished in {wall / 60:.1f} min")
-                if self.results is not None:
-                    print(f"cpdrl: record written to {export_record(self.out / run_id, self.results, wall)}")
+                self._finished(run_id, time.monotonic() - self.started[run_id])
             elif interrupted.is_set():
                 continue  # it got the Ctrl-C too: not a crash to repair
             elif code == EXIT_REFUSED:
@@ -169,11 +186,44 @@ class Launcher:
                 self.failed[run_id] = f"its worker failed {MAX_RESTARTS + 1} times"
                 print(f"cpdrl: {run_id}: {self.failed[run_id]}; giving it up, the other runs go on", file=sys.stderr)
 
+    def _finished(self, run_id: str, wall: float) -> None:
+        self.finished.append(run_id)
+        print(f"cpdrl: {run_id} finished in {wall / 60:.1f} min")
+        if self.results is not None:
+            print(f"cpdrl: record written to {export_record(self.out / run_id, self.results, wall)}")
+
+    def unsettled(self) -> list[str]:
+        """The runs neither finished nor given up."""
+        return [run_id for run_id in self.specs if run_id not in self.finished and run_id not in self.failed]
+
+    def _collect_leased(self) -> None:
+        """Listen: the runs the teacher has marked finished (their records are written) or stopped. A run
+        counts only once this teacher has reported it, so a FINISHED_FILE of an earlier job's run directory,
+        about to be moved aside by the starting teacher, is never read as this job's."""
+        for run_id in self.unsettled():
+            status = self.status.get(run_id)
+            if status is None:
+                continue
+            marker = self.out / run_id / FINISHED_FILE
+            if marker.exists():
+                self._finished(run_id, float(json.loads(marker.read_text()).get("wall_time_s", 0.0)))
+            elif status.failed:
+                self.failed[run_id] = f"failed on the teacher: {status.failed}"
+                print(f"cpdrl: {run_id} {self.failed[run_id]}; the other runs go on", file=sys.stderr)
+
+    def active(self) -> list[str]:
+        """Runs in training: those with a local worker, or (listen) those the teacher has applied episodes of."""
+        if not self.listen:
+            return list(self.workers)
+        return [run_id for run_id in self.unsettled()
+                if run_id in self.status and self.status[run_id].episodes_applied > 0]
+
     def print_progress(self) -> None:
         """One line per run in training; the others are counted."""
-        waiting = len(self.specs) - len(self.workers) - len(self.finished) - len(self.failed)
-        print(f"cpdrl: {len(self.finished)} runs finished, {len(self.workers)} training, {waiting} waiting")
-        for run_id in self.workers:
+        active = self.active()
+        waiting = len(self.specs) - len(active) - len(self.finished) - len(self.failed)
+        print(f"cpdrl: {len(self.finished)} runs finished, {len(active)} training, {waiting} waiting")
+        for run_id in active:
             spec, status = self.specs[run_id], self.status.get(run_id)
             if status is None:
                 print(f"  {run_id:32s} starting")

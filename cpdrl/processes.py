@@ -1,9 +1,11 @@
-"""The two halves as process entry points: a teacher serving a job's runs, a worker serving one run."""
+"""The two halves as process entry points: a teacher serving a job's runs, a worker serving one run, and
+a pulling worker that asks the teacher for runs and trains each in a child worker process."""
 from __future__ import annotations
 
 import json
 import logging
 import signal
+import sys
 import threading
 from pathlib import Path
 
@@ -49,17 +51,45 @@ def serve_teacher(
 
 def serve_worker(
     namespace: str, run_id: str, preset: str, connect: list[str], out: str, config_file: str | None = None,
-    lease_ms: int | None = None, worker_id: str | None = None,
+    lease_ms: int | None = None, worker_id: str | None = None, lease_id: str = "",
 ) -> None:
     from student_worker.worker import StudentWorker
 
     one_compute_thread()
     session = open_session(build_config("worker", connect=connect, config_file=config_file, lease_ms=lease_ms))
-    worker = StudentWorker(session, namespace, run_id, preset, Path(out), worker_id=worker_id)
+    worker = StudentWorker(session, namespace, run_id, preset, Path(out), worker_id=worker_id, lease_id=lease_id)
     try:
         worker.run()
     finally:
         worker.close()
+        session.close()
+
+
+def serve_puller(
+    namespace: str, presets: list[str], connect: list[str], out: str, config_file: str | None = None,
+    lease_ms: int | None = None, worker_id: str | None = None, verbose: bool = False,
+    teacher_timeout_s: float | None = None,
+) -> int:
+    """Ask for runs until the job is done; each leased run is `cpdrl worker --run RUN --lease LEASE` (the
+    single-run worker, its id its default `<host>-<run id>`) in a child process. Returns the exit code."""
+    from protocol.messages import LeaseOffer
+    from student_worker.puller import TEACHER_TIMEOUT_S, PullingWorker, default_puller_id
+
+    def child(offer: LeaseOffer) -> list[str]:
+        command = [sys.executable, "-m", "cpdrl", *(["-v"] if verbose else []), "worker", "--run", offer.run_id,
+                   "--preset", offer.preset, "--namespace", namespace,
+                   *(arg for endpoint in connect for arg in ("--connect", endpoint)), "--out", out,
+                   "--lease", offer.lease_id]
+        command += ["--zenoh-config", config_file] if config_file else []
+        return command + (["--lease-ms", str(lease_ms)] if lease_ms else [])
+
+    session = open_session(build_config("worker", connect=connect, config_file=config_file, lease_ms=lease_ms))
+    stop = _stop_on_signals()
+    try:
+        puller = PullingWorker(session, namespace, worker_id or default_puller_id(), presets, child, stop=stop,
+                               teacher_timeout_s=teacher_timeout_s or TEACHER_TIMEOUT_S)
+        return puller.run()
+    finally:
         session.close()
 
 

@@ -1,4 +1,5 @@
-"""Zenoh key expressions of the service: `cpdrl/<namespace>/<run_id>/<channel>`.
+"""Zenoh key expressions of the service: `cpdrl/<namespace>/<run_id>/<channel>`, and the job's one
+`cpdrl/<namespace>/lease` key where pulling workers ask for work.
 
 Names that go into keys are restricted to [A-Za-z0-9_.-] (at most 64 characters), so that no name can
 carry a Zenoh wildcard (`*`, `**`, `$*`), a separator, or path tricks into a key or a run directory.
@@ -115,6 +116,13 @@ class NamespaceKeys:
     @property
     def alive_workers(self) -> str:
         return f"{self.prefix}/*/alive/worker/*"
+
+    @property
+    def lease(self) -> str:
+        """The job's one lease key (a queryable of the teacher): a pulling worker asks it for the next
+        waiting run. One level above the run keys, so no run wildcard matches it and no run id can
+        shadow it."""
+        return f"{self.prefix}/lease"
 
 
 @dataclass(frozen=True)

@@ -24,16 +24,26 @@ __all__ = [
     "PROTOCOL_VERSION", "ProtocolError", "Hello", "Welcome", "ContextBatch", "EpisodeMessage", "Ack",
     "EvaluationMessage", "Status", "Message", "KINDS", "Limits", "limits_for", "largest_limit",
     "to_bytes", "from_bytes", "REFUSALS", "RETRYABLE_REFUSALS", "MAX_SIGNALS",
+    "LeaseRequest", "LeaseOffer", "LEASE_REFUSALS", "LEASE_ENDINGS", "MAX_PRESETS",
 ]
 
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 SMALL_MESSAGE_BYTES = 64 * 1024
 MAX_TEXT_LEN = 256
 MAX_SIGNALS = 4  # learner signals per episode (e.g. PLR's value estimates), each one float per step
-# Why a teacher refuses a Hello. Only `busy` (the run's previous worker is still live) is worth asking
-# again; the others are final for this worker.
-REFUSALS = ("busy", "unknown_run", "run_failed", "protocol_version", "wrong_preset", "bad_hello")
+# Why a teacher refuses a Hello. Only `busy` (the run's previous worker is still live, or the run is
+# leased to another worker) is worth asking again; the others are final for this worker (`lease_expired`:
+# the Hello's lease is no longer this run's; its pulling worker asks for a new one).
+REFUSALS = ("busy", "unknown_run", "run_failed", "protocol_version", "wrong_preset", "bad_hello", "lease_expired")
 RETRYABLE_REFUSALS = ("busy",)
+# Why a teacher offers no run to a pulling worker: `nothing_waiting` (every run left is leased or has a
+# live worker: ask again later), `job_done` (every run finished or failed: stop), and the final
+# `protocol_version` / `bad_request` (the request could not be read).
+LEASE_REFUSALS = ("nothing_waiting", "job_done", "protocol_version", "bad_request")
+# How a pulling worker's leased run ended: its child exited 0 (`finished`: trained and acknowledged
+# throughout) or otherwise (`released`: offer the run again).
+LEASE_ENDINGS = ("finished", "released")
+MAX_PRESETS = 16  # presets one pulling worker names as those it can run
 INT64_MAX = 2**63 - 1
 F64 = (np.dtype("<f8"),)
 F32 = (np.dtype("<f4"),)
@@ -59,6 +69,16 @@ class _Checker:
 class Name:
     def check(self, value: Any, path: str, ctx: _Checker) -> str:
         return check_name(value, path)
+
+    def wire(self, value: Any) -> Any:
+        return value
+
+
+class OptionalName:
+    """A name, or "" for none (e.g. a Hello without a lease)."""
+
+    def check(self, value: Any, path: str, ctx: _Checker) -> str:
+        return "" if isinstance(value, str) and value == "" else check_name(value, path)
 
     def wire(self, value: Any) -> Any:
         return value
@@ -321,12 +341,14 @@ def _version() -> Any:
 
 @dataclass(eq=False)
 class Hello:
-    """Worker -> teacher (query payload on `hello`): a worker asks to serve a run."""
+    """Worker -> teacher (query payload on `hello`): a worker asks to serve a run; `lease_id` confirms
+    the lease a pulling worker was offered for it ("" for a worker started for this run)."""
 
     kind: ClassVar[str] = "hello"
     worker_id: str = _f(Name())
     run_id: str = _f(Name())
     preset: str = _f(Name())
+    lease_id: str = _f(OptionalName(), "")
     version: int = _version()
 
 
@@ -455,9 +477,60 @@ class Status:
     version: int = _version()
 
 
-Message = Hello | Welcome | ContextBatch | EpisodeMessage | Ack | EvaluationMessage | Status
-KINDS: dict[str, type] = {cls.kind: cls for cls in
-                          (Hello, Welcome, ContextBatch, EpisodeMessage, Ack, EvaluationMessage, Status)}
+@dataclass(eq=False)
+class LeaseRequest:
+    """Pulling worker -> teacher (query payload on the job's `lease` key): give me the next waiting run
+    of one of these presets. `ended_lease` / `ended` report how the worker's previous lease ended (both
+    "" when there is nothing to report); a request with no presets only reports."""
+
+    kind: ClassVar[str] = "lease_request"
+    worker_id: str = _f(Name())
+    presets: list[str] = field(default_factory=list, metadata={"spec": NameList(MAX_PRESETS)})
+    ended_lease: str = _f(OptionalName(), "")
+    ended: str = _f(Choice(("",) + LEASE_ENDINGS), "")
+    version: int = _version()
+
+    def __post_init__(self) -> None:
+        if (self.ended_lease == "") != (self.ended == ""):
+            raise ProtocolError("lease_request.ended", "ended_lease and ended go together: both set or both \"\"")
+
+
+@dataclass(eq=False)
+class LeaseOffer:
+    """Teacher -> pulling worker (reply to LeaseRequest): an offer when `refusal` is "": the run, its
+    preset, and the lease id its worker confirms with (Hello.lease_id) within `expires_in_ms`; else one
+    of LEASE_REFUSALS with `reason` for people, and the other fields empty."""
+
+    kind: ClassVar[str] = "lease_offer"
+    refusal: str = _f(Choice(("",) + LEASE_REFUSALS))
+    reason: str = _f(Text())
+    run_id: str = _f(OptionalName(), "")
+    preset: str = _f(OptionalName(), "")
+    lease_id: str = _f(OptionalName(), "")
+    expires_in_ms: int = _f(Int(), 0)
+    version: int = _version()
+
+    def __post_init__(self) -> None:
+        named = (self.run_id != "", self.preset != "", self.lease_id != "")
+        if self.refusal == "" and not (all(named) and self.expires_in_ms > 0):
+            raise ProtocolError("lease_offer.lease_id", "an offer names its run, preset and lease, and a time")
+        if self.refusal != "" and (any(named) or self.expires_in_ms != 0):
+            raise ProtocolError("lease_offer.run_id", "a refusal names no run, preset or lease")
+
+    @property
+    def accepted(self) -> bool:
+        return self.refusal == ""
+
+    @classmethod
+    def refused(cls, refusal: str, reason: str) -> LeaseOffer:
+        if refusal not in LEASE_REFUSALS:
+            raise ValueError(f"unknown lease refusal {refusal!r}; known: {LEASE_REFUSALS}")
+        return cls(refusal, reason)
+
+
+Message = Hello | Welcome | ContextBatch | EpisodeMessage | Ack | EvaluationMessage | Status | LeaseRequest | LeaseOffer
+KINDS: dict[str, type] = {cls.kind: cls for cls in (Hello, Welcome, ContextBatch, EpisodeMessage, Ack,
+                                                    EvaluationMessage, Status, LeaseRequest, LeaseOffer)}
 
 
 # --- size limits ---------------------------------------------------------------------------------

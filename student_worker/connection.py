@@ -14,6 +14,7 @@ import queue
 import socket
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -43,11 +44,12 @@ def default_worker_id(run_id: str) -> str:
 
 
 def say_hello(
-    zenoh_session: zenoh.Session, keys: RunKeys, session: StudentSession, limits: Limits
+    zenoh_session: zenoh.Session, keys: RunKeys, session: StudentSession, limits: Limits, lease_id: str = ""
 ) -> tuple[bool, Sends | None]:
-    """One Hello: (whether a teacher answered, the session's sends once joined). A final refusal, or an
-    answer this side cannot read, raises WorkerRefused."""
-    payload = to_bytes(session.hello())
+    """One Hello (confirming `lease_id`, the lease a pulling worker was offered for this run, if any):
+    (whether a teacher answered, the session's sends once joined). A final refusal, or an answer this
+    side cannot read, raises WorkerRefused."""
+    payload = to_bytes(replace(session.hello(), lease_id=lease_id))
     for reply in zenoh_session.get(keys.hello, payload=payload, timeout=HELLO_TIMEOUT_S):
         if reply.ok is None:
             reason = reply.err.payload.to_bytes().decode(errors="replace")
@@ -66,11 +68,13 @@ def say_hello(
 class TeacherConnection:
     def __init__(
         self, session: zenoh.Session, namespace: str, run_id: str, preset: str, spool_dir: Path,
-        worker_id: str | None = None, join_timeout_s: float = 120.0,
+        worker_id: str | None = None, join_timeout_s: float = 120.0, lease_id: str = "",
     ) -> None:
+        """`lease_id`: the lease this worker's Hello confirms (a pulling worker's child), "" for none."""
         self.zenoh = session
         self.keys = RunKeys(namespace, run_id)
         self.worker_id = worker_id or default_worker_id(run_id)
+        self.lease_id = lease_id
         self.limits: Limits = limits_for(get_preset(preset))
         self.session = StudentSession(run_id, self.worker_id, preset)
         self.spool = Spool(Path(spool_dir) / f"spool-{self.worker_id}")
@@ -103,7 +107,7 @@ class TeacherConnection:
             self._claim_worker_id(deadline)
         last_reason = "no teacher answered"
         while time.monotonic() < deadline:
-            answered, sends = say_hello(self.zenoh, self.keys, self.session, self.limits)
+            answered, sends = say_hello(self.zenoh, self.keys, self.session, self.limits, self.lease_id)
             if sends is not None:
                 self._send(sends)
                 log.info("joined run %s as %s", self.keys.run_id, self.worker_id)

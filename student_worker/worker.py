@@ -27,11 +27,12 @@ log = logging.getLogger("cpdrl.worker")
 class StudentWorker:
     def __init__(
         self, session: zenoh.Session, namespace: str, run_id: str, preset: str, out_dir: Path,
-        worker_id: str | None = None, join_timeout_s: float = 120.0,
+        worker_id: str | None = None, join_timeout_s: float = 120.0, lease_id: str = "",
     ) -> None:
         self.out_dir = Path(out_dir) / run_id / "student"
         self.connection = TeacherConnection(
-            session, namespace, run_id, preset, self.out_dir, worker_id=worker_id, join_timeout_s=join_timeout_s
+            session, namespace, run_id, preset, self.out_dir, worker_id=worker_id, join_timeout_s=join_timeout_s,
+            lease_id=lease_id,
         )
         self.worker_id = self.connection.worker_id
         self.student: Student | None = None

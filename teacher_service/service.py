@@ -3,11 +3,14 @@
 Zenoh callbacks only enqueue (DESIGN.md rule 4); one loop validates each message (rule 5), hands it to
 its run's RunSession, makes the episode log durable, and only then acknowledges and deals contexts.
 A run that raises (a bug, a lost run directory) is stopped alone: its messages are refused from then
-on, its status says why, and the other runs go on.
+on, its status says why, and the other runs go on. Pulling workers ask the job's `lease` key for a run
+(teacher_service.leases has the rules); the same loop answers them, one at a time.
 """
 from __future__ import annotations
 
+import json
 import logging
+import os
 import queue
 import threading
 import time
@@ -23,8 +26,10 @@ import zenoh
 
 from protocol.codec import ProtocolError
 from protocol.keys import NamespaceKeys, ParsedKey, RunKeys, parse_key
-from protocol.messages import Ack, Limits, Status, Welcome, from_bytes, limits_for, to_bytes
+from protocol.messages import Ack, LeaseOffer, Limits, Status, Welcome, from_bytes, limits_for, to_bytes
+from protocol.presets import get_preset
 from protocol.runspec import RunSpec
+from teacher_service.leases import FINISHED_FILE, GRACE_S, OFFER_S, Finished, Leases
 from teacher_service.run_session import Outcome, RunSession
 from teacher_service.run_store import EpisodeLog, RunStore
 from teacher_service.state_hash import state_digest
@@ -114,7 +119,8 @@ def _contexts_in_use(run: RunSession) -> np.ndarray:
 class TeacherService:
     def __init__(
         self, specs: list[RunSpec], namespace: str, out_dir: Path, session: zenoh.Session,
-        status_period: float = 1.0, resume: bool = False,
+        status_period: float = 1.0, resume: bool = False, lease_offer_s: float = OFFER_S,
+        lease_grace_s: float = GRACE_S,
     ) -> None:
         ids = [s.run_id for s in specs]
         if len(set(ids)) != len(ids):
@@ -136,6 +142,12 @@ class TeacherService:
                 replayed = run.resume()
                 log.warning("run %s resumed at %d applied episodes (%d replayed from the log)",
                             run_id, run.session.dealer.applied, replayed)
+        self.leases = Leases({s.run_id: s.preset for s in specs}, offer_s=lease_offer_s, grace_s=lease_grace_s)
+        for run_id, run in self.runs.items():
+            if (run.store.dir / FINISHED_FILE).exists():  # a resumed job: finished before, never leased again
+                self.leases.mark_finished(run_id)
+        # A LeaseRequest carries no arrays: any preset's limits read it (all kinds but two are 64 KiB).
+        self.job_limits = next(iter(self.runs.values())).limits if self.runs else limits_for(get_preset("point_mass"))
         put = self.inbox.put
         self._handles = [
             session.declare_queryable(self.namespace.hello, lambda q: put(("hello", str(q.key_expr), q))),
@@ -148,6 +160,7 @@ class TeacherService:
             session.liveliness().declare_subscriber(
                 self.namespace.alive_workers, lambda s: put(("alive", str(s.key_expr), s.kind)), history=True
             ),
+            session.declare_queryable(self.namespace.lease, lambda q: put(("lease", str(q.key_expr), q))),
         ]
         for run in self.runs.values():
             run.token = session.liveliness().declare_token(run.keys.alive_teacher)
@@ -196,6 +209,13 @@ class TeacherService:
 
     def _handle(self, item: tuple[str, Any, Any], outcomes: dict[str, Outcome]) -> None:
         kind, key, payload = item
+        if kind == "lease":  # the job's key, not a run's
+            try:
+                self._lease(payload)
+            except Exception:  # noqa: BLE001  (a bug in the lease rules must not stop the runs being served)
+                log.exception("a lease request failed")
+                _reply(payload, LeaseOffer.refused("bad_request", "the teacher failed on this request; see its log"))
+            return
         run: HostedRun | None = None
         try:
             parsed = parse_key(key)
@@ -241,6 +261,8 @@ class TeacherService:
             run.session.counts["stale_worker_losses"] += 1
             log.info("run %s: worker %s lost an old connection; it is still alive", parsed.run_id, parsed.worker_id)
         else:
+            if run.session.worker == parsed.worker_id:
+                self.leases.worker_left(parsed.run_id, parsed.worker_id, time.monotonic())
             run.session.worker_lost(parsed.worker_id)
             log.info("run %s: worker %s gone; its contexts are taken back", parsed.run_id, parsed.worker_id)
 
@@ -257,14 +279,68 @@ class TeacherService:
         raw = query.payload.to_bytes() if query.payload is not None else b""
         hello = from_bytes(raw, "hello", run.limits)
         _check_run_id(hello.run_id, run.session.spec.run_id)
-        outcome = run.session.join(hello.worker_id, hello.preset)
+        now = time.monotonic()
+        refused = self.leases.check_join(hello.run_id, hello.worker_id, hello.lease_id, now)
+        self._lease_events()
+        if run.failed:  # given up just now (its last lease ran out unreported, one release too many)
+            raise ProtocolError("run_id", f"run {hello.run_id} failed on the teacher ({run.failed})", "run_failed")
+        if refused is not None:
+            run.session.counts["join_refused"] += 1
+            outcome = Outcome(welcome=Welcome.refused(hello.run_id, *refused))
+        else:
+            outcome = run.session.join(hello.worker_id, hello.preset)
+            if outcome.welcome.accepted:
+                self.leases.joined(hello.run_id, hello.worker_id, hello.lease_id, now)
         with query:
             query.reply(query.key_expr, to_bytes(outcome.welcome))
         if not outcome.welcome.accepted:
             log.warning("run %s: refused worker %s: %s", hello.run_id, hello.worker_id, outcome.welcome.reason)
             return None
-        log.info("run %s: worker %s joined", hello.run_id, hello.worker_id)
+        leased = f" on lease {hello.lease_id}" if hello.lease_id else ""
+        log.info("run %s: worker %s joined%s", hello.run_id, hello.worker_id, leased)
         return outcome
+
+    # -- leases (pulling workers) ----------------------------------------------------------------
+
+    def _lease(self, query: Any) -> None:
+        """Answer a LeaseRequest with an offer or a typed refusal; a request that cannot be read gets a
+        `bad_request` (or `protocol_version`) refusal, counted like any rejected message."""
+        raw = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            request = from_bytes(raw, "lease_request", self.job_limits)
+        except ProtocolError as error:
+            self.rejections[f"rejected_{error.reason_code}"] += 1
+            log.warning("rejected a lease request: %s", error)
+            refusal = "protocol_version" if error.reason_code == "bad_version" else "bad_request"
+            _reply(query, LeaseOffer.refused(refusal, str(error)[:MAX_REASON]))
+            return
+        live = {run_id for run_id, run in self.runs.items() if run.session.worker is not None}
+        failed = {run_id for run_id, run in self.runs.items() if run.failed}
+        offer = self.leases.request(request, live, failed, time.monotonic())
+        if request.ended:
+            log.info("worker %s: lease %s %s", request.worker_id, request.ended_lease, request.ended)
+        self._lease_events()
+        _reply(query, offer)
+        if offer.accepted:
+            log.info("run %s: offered to worker %s as lease %s", offer.run_id, request.worker_id, offer.lease_id)
+
+    def _lease_events(self) -> None:
+        """What the lease rules decided: a finished run's FINISHED_FILE (what `cpdrl sweep --listen` waits
+        for); a run whose workers keep failing stopped."""
+        finished, given_up = self.leases.take_events()
+        for event in finished:
+            run = self.runs[event.run_id]
+            try:
+                _write_finished(run, event)
+            except Exception as error:  # noqa: BLE001  (any failure of one run must not stop the others)
+                self._fail(run, error)
+            else:
+                log.info("run %s: finished (lease %s, %.0f s)", event.run_id, event.lease_id, event.wall_time_s)
+        for run_id in given_up:
+            run = self.runs[run_id]
+            if not run.failed:
+                log.error("run %s: its leased workers failed %d times; giving it up", run_id, self.leases.max_releases)
+                run.fail(RuntimeError(f"its leased workers failed {self.leases.max_releases} times"))
 
     def _commit(self, run: HostedRun, outcome: Outcome) -> None:
         """Durable before acknowledged (log fsynced, trace and metrics written, checkpoint after an
@@ -288,12 +364,13 @@ class TeacherService:
             run.publisher(run.keys.acks(worker)).put(to_bytes(ack))
 
     def publish_status(self) -> None:
-        for run in self.runs.values():
+        for run_id, run in self.runs.items():
+            counts = self.rejections + self.leases.counts[run_id]
             try:
-                status = run.status(self.rejections)
+                status = run.status(counts)
             except Exception as error:  # noqa: BLE001  (any failure of one run must not stop the others)
                 self._fail(run, error)
-                status = run.status(self.rejections)
+                status = run.status(counts)
             run.status_publisher.put(to_bytes(status))
 
     def close(self) -> None:
@@ -311,6 +388,25 @@ class TeacherService:
 def _ack(run: HostedRun, worker: str, seqs: list[int], eval_epochs: list[int]) -> Ack:
     return Ack(run.session.spec.run_id, worker, np.array(sorted(seqs), dtype=np.int64),
                np.array(sorted(set(eval_epochs)), dtype=np.int64))
+
+
+def _write_finished(run: HostedRun, event: Finished) -> None:
+    """The run's FINISHED_FILE, written whole and renamed (its presence is what a waiting launcher reads)."""
+    path = run.store.dir / FINISHED_FILE
+    record = {"run_id": event.run_id, "lease_id": event.lease_id, "pulling_worker": event.holder,
+              "worker_id": event.worker, "wall_time_s": round(event.wall_time_s, 1),
+              "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(record, indent=2))
+    os.replace(tmp, path)
+
+
+def _reply(query: Any, offer: LeaseOffer) -> None:
+    try:
+        with query:
+            query.reply(query.key_expr, to_bytes(offer))
+    except Exception:  # noqa: BLE001  a query that is already gone cannot be answered
+        log.debug("could not answer a lease request", exc_info=True)
 
 
 def _check_run_id(run_id: str, key_run: str) -> None:

@@ -47,8 +47,10 @@ def mutations(template: dict, rng: random.Random, nprng: np.random.Generator):
 
 
 def answered(counts: dict) -> int:
+    """Messages the teacher decided on: rejected, a hello refused or accepted, and an evaluation a mutation
+    left valid, from the `intruder` a valid hello let join (written once, or a repeat of its epoch)."""
     return (sum(v for k, v in counts.items() if k.startswith("rejected_")) + counts.get("join_refused", 0)
-            + counts.get("joins", 0))
+            + counts.get("joins", 0) + counts.get("evaluations", 0) + counts.get("duplicate_evaluations", 0))
 
 
 def test_ten_thousand_hostile_messages(tmp_path):

@@ -10,6 +10,9 @@ from protocol.codec import ProtocolError, decode, encode
 from protocol.episode import Episode
 from protocol.messages import (
     KINDS,
+    LEASE_ENDINGS,
+    LEASE_REFUSALS,
+    MAX_PRESETS,
     MAX_SIGNALS,
     POLICY_BYTES,
     PROTOCOL_VERSION,
@@ -21,6 +24,8 @@ from protocol.messages import (
     EpisodeMessage,
     EvaluationMessage,
     Hello,
+    LeaseOffer,
+    LeaseRequest,
     Limits,
     Status,
     Welcome,
@@ -67,6 +72,12 @@ def samples() -> list:
         Welcome.refused("run-1", "busy", "run run-1 already has a live worker (w_0)"),
         episode(t=3, policy=policy()),
         Welcome(run_id="run-1", refusal="", reason="", last_acked_seq=4, config={"method": "vds"}, policy=True),
+        Hello(worker_id="host-run-1", run_id="run-1", preset="point_mass", lease_id="a1b2c3d4-0"),
+        LeaseRequest(worker_id="host-4242", presets=["point_mass", "stump_tracks_trivial"]),
+        LeaseRequest(worker_id="host-4242", presets=[], ended_lease="a1b2c3d4-0", ended="finished"),
+        LeaseOffer(refusal="", reason="", run_id="run-1", preset="point_mass", lease_id="a1b2c3d4-1",
+                   expires_in_ms=60000),
+        LeaseOffer.refused("nothing_waiting", "every run left is leased"),
         Status(run_id="run-1", epoch=1, env_steps=4096, episodes_applied=80, updates=2, w2_to_target=3.2,
                threshold_reached=False, particles=POINT_MASS.sample_initial(100, np.random.default_rng(1)),
                last_eval_return=math.nan),
@@ -429,3 +440,89 @@ def test_a_non_string_kind_is_an_unknown_kind_not_a_crash():
         with pytest.raises(ProtocolError) as error:
             from_bytes(encode({"kind": kind, "version": PROTOCOL_VERSION}), "episode", limits_for(POINT_MASS))
         assert error.value.reason_code == "unknown_kind"
+
+
+# --- leases (version 4) ---------------------------------------------------------------------------
+
+LEASE_REQUEST = LeaseRequest(worker_id="host-4242", presets=["point_mass"], ended_lease="a1b2c3d4-0", ended="released")
+OFFER = LeaseOffer(refusal="", reason="", run_id="run-1", preset="point_mass", lease_id="a1b2c3d4-1",
+                   expires_in_ms=60000)
+NO_OFFER = LeaseOffer.refused("job_done", "all 2 runs are done")
+
+
+def test_hello_lease_id_is_a_name_or_empty():
+    hello = samples()[0]
+    assert from_bytes(to_bytes(hello), "hello", LIMITS).lease_id == ""
+    reject(wire(hello, lease_id="a/b"), "hello", "hello.lease_id", "bad_name")
+    reject(wire(hello, lease_id=7), "hello", "hello.lease_id", "bad_name")
+    # found by tests/integration/test_fuzz.py: an array compared with "" made `if` raise (the run stopped)
+    reject(wire(hello, lease_id=np.zeros(2)), "hello", "hello.lease_id", "bad_name")
+    reject(wire(OFFER, run_id=np.zeros(2)), "lease_offer", "lease_offer.run_id", "bad_name")
+    reject(wire(hello, lease_id=None), "hello", "hello.lease_id", "bad_field")  # every field is on the wire
+
+
+@pytest.mark.parametrize("field, value, code", [
+    ("worker_id", "", "bad_name"),
+    ("worker_id", "w*", "bad_name"),
+    ("presets", "point_mass", "bad_field"),
+    ("presets", ["point_mass", "point_mass"], "bad_field"),
+    ("presets", [f"p{i}" for i in range(MAX_PRESETS + 1)], "bad_field"),
+    ("presets", ["point mass"], "bad_name"),
+    ("ended_lease", "a b", "bad_name"),
+    ("ended_lease", 3, "bad_name"),
+    ("ended", "crashed", "bad_field"),
+    ("ended", None, "bad_field"),
+    ("version", PROTOCOL_VERSION - 1, "bad_version"),
+])
+def test_lease_request_fields(field, value, code):
+    path = "presets[0]" if field == "presets" and code == "bad_name" else field
+    reject(wire(LEASE_REQUEST, **{field: value}), "lease_request", f"lease_request.{path}", code)
+
+
+def test_a_lease_request_reports_an_ended_lease_whole_or_not_at_all():
+    reject(wire(LEASE_REQUEST, ended=""), "lease_request", "lease_request.ended", "bad_field")
+    reject(wire(LEASE_REQUEST, ended_lease=""), "lease_request", "lease_request.ended", "bad_field")
+    plain = from_bytes(wire(LEASE_REQUEST, ended="", ended_lease=""), "lease_request", LIMITS)
+    assert (plain.ended_lease, plain.ended) == ("", "")
+    assert LEASE_ENDINGS == ("finished", "released")
+
+
+@pytest.mark.parametrize("field, value, code", [
+    ("refusal", "maybe", "bad_field"),
+    ("refusal", None, "bad_field"),
+    ("reason", "x" * 257, "bad_field"),
+    ("reason", "bad\x1b[2J", "bad_field"),
+    ("run_id", "../etc", "bad_name"),
+    ("preset", "**", "bad_name"),
+    ("lease_id", "a/b", "bad_name"),
+    ("expires_in_ms", -1, "bad_field"),
+    ("expires_in_ms", 1.5, "bad_field"),
+    ("expires_in_ms", True, "bad_field"),
+])
+def test_lease_offer_fields(field, value, code):
+    reject(wire(OFFER, **{field: value}), "lease_offer", f"lease_offer.{field}", code)
+
+
+def test_an_offer_names_its_run_and_a_refusal_names_none():
+    for missing in ("run_id", "preset", "lease_id"):
+        reject(wire(OFFER, **{missing: ""}), "lease_offer", "lease_offer.lease_id", "bad_field")
+    reject(wire(OFFER, expires_in_ms=0), "lease_offer", "lease_offer.lease_id", "bad_field")
+    reject(wire(NO_OFFER, run_id="run-1"), "lease_offer", "lease_offer.run_id", "bad_field")
+    reject(wire(NO_OFFER, expires_in_ms=5), "lease_offer", "lease_offer.run_id", "bad_field")
+    refused = from_bytes(to_bytes(NO_OFFER), "lease_offer", LIMITS)
+    assert not refused.accepted and refused.refusal == "job_done" and from_bytes(to_bytes(OFFER), "lease_offer",
+                                                                                 LIMITS).accepted
+    assert set(LEASE_REFUSALS) == {"nothing_waiting", "job_done", "protocol_version", "bad_request"}
+    with pytest.raises(ValueError, match="unknown lease refusal"):
+        LeaseOffer.refused("", "an offer is not a refusal")
+
+
+def test_a_hello_whose_lease_ran_out_is_refused_finally():
+    assert "lease_expired" in REFUSALS and "lease_expired" not in RETRYABLE_REFUSALS
+    refused = from_bytes(to_bytes(Welcome.refused("run-1", "lease_expired", "ask again")), "welcome", LIMITS)
+    assert refused.refusal == "lease_expired"
+
+
+def test_lease_messages_are_small_kinds():
+    assert LIMITS.for_kind("lease_request") == LIMITS.for_kind("lease_offer") == SMALL_MESSAGE_BYTES
+    reject(to_bytes(OFFER), "lease_request", "lease_request.kind", "wrong_kind")

@@ -1,0 +1,150 @@
+"""A pulling worker (`cpdrl worker` without `--run`): asks the teacher for the next waiting run of the
+job, trains it in a fresh process, and asks again until the teacher says the job is done.
+
+The puller only supervises. Its Zenoh session (opened by its caller, in this process) asks the job's
+`lease` key (protocol.keys.NamespaceKeys.lease) with a LeaseRequest; an offer names a run and a lease id,
+and the puller starts the child process `child_command(offer)` names (with subprocess, never a fork of
+this process: STACK.md), e.g. `python -m cpdrl worker --run RUN --lease LEASE ...`, which confirms the
+lease by joining the run with it and trains it. One run per process, so no torch, numpy or SB3 state of
+one run reaches the next. When the child exits, the next LeaseRequest reports how: `finished` on exit 0
+(it trained the run and had everything acknowledged), else `released` (the run is offered again). This
+module imports no learner: the puller stays small.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import subprocess
+import threading
+import time
+from collections.abc import Callable, Sequence
+
+import zenoh
+
+from protocol.codec import ProtocolError
+from protocol.keys import NamespaceKeys, check_name
+from protocol.messages import LeaseOffer, LeaseRequest, from_bytes, limits_for, to_bytes
+from protocol.presets import get_preset
+from student_worker import EXIT_REFUSED
+from student_worker.session import WorkerRefused
+
+log = logging.getLogger("cpdrl.worker")
+ASK_TIMEOUT_S = 5.0
+POLL_S = 1.0  # between requests while nothing is waiting (and while no teacher answers)
+TEACHER_TIMEOUT_S = 600.0  # no teacher answering for this long: give up (exit 1)
+MAX_FAILURES = 3  # children in a row that exit with an error: this host cannot train, stop asking
+EXIT_FAILED = 1
+EXIT_INTERRUPTED = 130
+
+
+def default_puller_id() -> str:
+    """<host>-<pid>: unique among the pullers of a job (each child is `<host>-<run id>`, the single-run
+    worker's own default, so a run leased to this host again finds its spool and learner checkpoint)."""
+    host = "".join(ch if ch.isalnum() or ch in "-_." else "-" for ch in socket.gethostname())[:40]
+    return check_name(f"{host}-{os.getpid()}"[-64:].lstrip("-._") or f"puller-{os.getpid()}", "worker_id")
+
+
+class PullingWorker:
+    def __init__(
+        self, session: zenoh.Session, namespace: str, worker_id: str, presets: Sequence[str],
+        child_command: Callable[[LeaseOffer], list[str]], stop: threading.Event | None = None,
+        poll_s: float = POLL_S, teacher_timeout_s: float = TEACHER_TIMEOUT_S, max_failures: int = MAX_FAILURES,
+        say: Callable[[str], None] | None = None,
+    ) -> None:
+        self.zenoh = session
+        self.key = NamespaceKeys(namespace).lease
+        self.worker_id = check_name(worker_id, "worker_id")
+        self.presets = [get_preset(name).name for name in presets]  # an unknown preset fails here, not later
+        self.child_command = child_command
+        self.stop = stop or threading.Event()
+        self.poll_s, self.teacher_timeout_s, self.max_failures = poll_s, teacher_timeout_s, max_failures
+        self.limits = limits_for(get_preset(self.presets[0] if self.presets else "point_mass"))  # 64 KiB kinds
+        self.say = say or (lambda line: print(f"cpdrl worker {self.worker_id}: {line}", flush=True))
+        self.served: list[tuple[str, int]] = []  # (run id, its child's exit code), in order
+
+    def ask(self, request: LeaseRequest) -> LeaseOffer | None:
+        """One LeaseRequest: the teacher's answer, or None when no teacher answered. An answer this side
+        cannot read (another protocol version) raises WorkerRefused."""
+        for reply in self.zenoh.get(self.key, payload=to_bytes(request), timeout=ASK_TIMEOUT_S):
+            if reply.ok is None:
+                log.warning("lease request answered with an error: %s",
+                            reply.err.payload.to_bytes().decode(errors="replace")[:200])
+                return None
+            try:
+                return from_bytes(reply.ok.payload.to_bytes(), "lease_offer", self.limits)
+            except ProtocolError as error:
+                raise WorkerRefused("protocol_version" if error.reason_code == "bad_version" else "bad_request",
+                                    f"cannot understand the teacher's lease offer: {error}") from None
+        return None
+
+    def run(self) -> int:
+        """Lease, train, report, until the job is done (0). Interrupted: 130, after stopping the child and
+        releasing its lease. The teacher refusing this worker: EXIT_REFUSED. No teacher answering for
+        `teacher_timeout_s`, or children failing `max_failures` times in a row: 1."""
+        ended = ("", "")  # (lease id, how it ended): reported with the next request, until one is answered
+        last_answer = time.monotonic()
+        failures = 0
+        while not self.stop.is_set():
+            try:
+                offer = self.ask(LeaseRequest(self.worker_id, list(self.presets), *ended))
+            except WorkerRefused as refusal:
+                self.say(str(refusal))
+                return EXIT_REFUSED
+            if offer is None:
+                if time.monotonic() - last_answer > self.teacher_timeout_s:
+                    self.say(f"no teacher answered on {self.key} for {self.teacher_timeout_s:.0f} s; giving up")
+                    return EXIT_FAILED
+                self.stop.wait(self.poll_s)
+                continue
+            last_answer, ended = time.monotonic(), ("", "")
+            if offer.refusal == "job_done":
+                self.say(f"the job is done ({offer.reason}); runs this worker served: {len(self.served)}")
+                return 0
+            if offer.refusal == "nothing_waiting":
+                self.stop.wait(self.poll_s)
+                continue
+            if not offer.accepted:
+                self.say(f"the teacher refused this worker ({offer.refusal}): {offer.reason}")
+                return EXIT_REFUSED
+            self.say(f"run {offer.run_id} leased (lease {offer.lease_id}); training it in a new process")
+            code = self.train(offer)
+            self.served.append((offer.run_id, code))
+            ended = (offer.lease_id, "finished" if code == 0 else "released")
+            if self.stop.is_set():
+                break
+            self.say(f"run {offer.run_id} {'finished' if code == 0 else f'released: its worker exited {code}'}")
+            failures = 0 if code in (0, EXIT_REFUSED) else failures + 1  # a refusal is the lease's, not the host's
+            if failures >= self.max_failures:
+                self.say(f"{failures} runs in a row failed on this host; stopping")
+                self._report(ended)
+                return EXIT_FAILED
+            if code != 0:
+                self.stop.wait(self.poll_s)
+        self._report(ended)
+        self.say("interrupted; stopped")
+        return EXIT_INTERRUPTED
+
+    def train(self, offer: LeaseOffer) -> int:
+        """The leased run in its own process, until it exits (stopped with it when this worker is)."""
+        child = subprocess.Popen(self.child_command(offer))
+        while True:
+            try:
+                return child.wait(timeout=0.5)
+            except subprocess.TimeoutExpired:
+                if self.stop.is_set():
+                    child.terminate()  # its learner checkpoint is the last evaluation's; its spool keeps the rest
+                    try:
+                        return child.wait(timeout=30)
+                    except subprocess.TimeoutExpired:
+                        child.kill()
+                        return child.wait()
+
+    def _report(self, ended: tuple[str, str]) -> None:
+        """Tell the teacher how the last lease ended, asking for nothing more (best effort: unreported,
+        the lease runs out by itself)."""
+        if ended[0]:
+            try:
+                self.ask(LeaseRequest(self.worker_id, [], *ended))
+            except (WorkerRefused, zenoh.ZError):
+                log.debug("could not report lease %s", ended[0], exc_info=True)
