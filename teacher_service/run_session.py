@@ -187,8 +187,7 @@ class RunSession:
             "context_id": message.context_id,
             "distribution_version": message.distribution_version,
             **{name: float(v) for name, v in zip(names, message.context)},
-            "return": (message.discounted_return if self.preset.currot.return_kind == "discounted"
-                       else message.undiscounted_return),
+            "return": message.to_episode().performance(self.preset.currot.return_kind),  # as in-process
             "length": int(message.rewards.shape[0]),
             "success": bool(message.success),
         }
