@@ -37,8 +37,19 @@ def run_dirs(out: Path) -> list[Path]:
     return sorted(p.parent for p in out.glob("*/config.json") if not p.parent.name.endswith(".previous"))
 
 
+def _config(run_dir: Path) -> dict:
+    return json.loads((run_dir / "config.json").read_text())["config"]
+
+
 def _method(run_dir: Path) -> str:
-    return json.loads((run_dir / "config.json").read_text())["config"]["method"]
+    return _config(run_dir)["method"]
+
+
+def _scored_by_success(run_dir: Path) -> bool:
+    """Sparse Goal Reaching's metric is the success rate (its env return is -1 per step)."""
+    from protocol.presets import get_preset
+
+    return get_preset(_config(run_dir)["preset"]).currot.return_kind == "success"
 
 
 def plot_job(out: Path) -> list[Path]:
@@ -51,6 +62,7 @@ def plot_job(out: Path) -> list[Path]:
 
 def plot_evaluation(runs: list[Path], path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(6, 4))
+    column = "success_rate" if _scored_by_success(runs[0]) else "return"
     by_method: dict[str, list[dict[str, np.ndarray]]] = {}
     for run in runs:
         evaluation = read_csv(run / "evaluations.csv")
@@ -59,14 +71,16 @@ def plot_evaluation(runs: list[Path], path: Path) -> Path:
     for method, curves in sorted(by_method.items()):
         length = min(len(c["epoch"]) for c in curves)
         epochs = curves[0]["epoch"][:length]
-        returns = np.stack([c["return"][:length] for c in curves])
+        returns = np.stack([c[column][:length] for c in curves])
         mean = returns.mean(axis=0)
-        ax.plot(epochs, mean, label=f"{method} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
+        ax.plot(epochs, mean, marker="o" if length < 3 else None,  # a short run's one or two points show
+                label=f"{method} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
         if len(curves) > 1:
             sem = returns.std(axis=0, ddof=1) / np.sqrt(len(curves))
             ax.fill_between(epochs, mean - 2 * sem, mean + 2 * sem, alpha=0.2)
-    ax.set_xlabel("epoch (4096 env steps)")
-    ax.set_ylabel("evaluation return (mean over target contexts)")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("evaluation success rate" if column == "success_rate" else
+                  "evaluation return (mean over target contexts)")
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
