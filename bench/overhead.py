@@ -7,7 +7,7 @@ Both sides run the same job (same seeds, so the same curriculum states, checked 
 fresh processes: `taskset -c 0` on every process ("pinned"), then on all cores ("unpinned"), in the
 order in-process, service, in-process, service, ... What is timed is the training, not start-up:
   in-process: the `run_in_process` call, in its own process;
-  service:    from the worker's "joined run" log line to the mtime of its final model.zip, which it
+  service:    from the worker's "joined run" log line to the mtime of its final learner.pt, which it
               writes right after its last epoch (the checkpoints it writes are service costs, kept in).
 Both windows hold the first Student's construction (about 1 s of lazy imports, the same code on both
 sides), the epoch-0 evaluation and the training epochs; `ratio_training` takes out of both windows the
@@ -156,7 +156,7 @@ def run_service(
     with open(run_dir / "metrics.csv", newline="") as f:
         hashes = [row["state_hash"] for row in csv.DictReader(f)]
     return {
-        "train_s": (run_dir / "student" / "model.zip").stat().st_mtime - joined,
+        "train_s": (run_dir / "student" / "learner.pt").stat().st_mtime - joined,
         "teacher_cpu_s": teacher_cpu,  # while the worker lived: curriculum and service work
         "worker_process_cpu_s": worker_cpu,  # the whole worker process, start-up included
         "state_hashes": hashes,

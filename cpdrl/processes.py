@@ -71,22 +71,24 @@ def serve_puller(
     teacher_timeout_s: float | None = None,
 ) -> int:
     """Ask for runs until the job is done; each leased run is `cpdrl worker --run RUN --lease LEASE` (the
-    single-run worker, its id its default `<host>-<run id>`) in a child process. Returns the exit code."""
+    single-run worker, its id `<puller id>-<run id>`) in a child process. Returns the exit code."""
     from protocol.messages import LeaseOffer
-    from student_worker.puller import TEACHER_TIMEOUT_S, PullingWorker, default_puller_id
+    from student_worker.puller import TEACHER_TIMEOUT_S, PullingWorker, child_worker_id, default_puller_id
+
+    puller_id = worker_id or default_puller_id()
 
     def child(offer: LeaseOffer) -> list[str]:
         command = [sys.executable, "-m", "cpdrl", *(["-v"] if verbose else []), "worker", "--run", offer.run_id,
                    "--preset", offer.preset, "--namespace", namespace,
                    *(arg for endpoint in connect for arg in ("--connect", endpoint)), "--out", out,
-                   "--lease", offer.lease_id]
+                   "--lease", offer.lease_id, "--worker-id", child_worker_id(puller_id, offer.run_id)]
         command += ["--zenoh-config", config_file] if config_file else []
         return command + (["--lease-ms", str(lease_ms)] if lease_ms else [])
 
     session = open_session(build_config("worker", connect=connect, config_file=config_file, lease_ms=lease_ms))
     stop = _stop_on_signals()
     try:
-        puller = PullingWorker(session, namespace, worker_id or default_puller_id(), presets, child, stop=stop,
+        puller = PullingWorker(session, namespace, puller_id, presets, child, stop=stop,
                                teacher_timeout_s=teacher_timeout_s or TEACHER_TIMEOUT_S)
         return puller.run()
     finally:

@@ -2,10 +2,11 @@
 
 Checkpoints, episode logs and TensorBoard files stay in the run directory and are never committed;
 the record keeps the config with its hash, the metrics per update, the evaluations, and the curriculum
-trace (gzipped), plus the wall time and the commit that produced it.
+trace (gzipped), who served the run (workers.csv), plus the wall time and the commit that produced it.
 """
 from __future__ import annotations
 
+import csv
 import gzip
 import json
 import platform
@@ -31,12 +32,20 @@ def current_commit() -> str:
         return "unknown"
 
 
+def _moves(workers: Path) -> int:
+    """How many times the run passed to another worker (workers.csv, the teacher's join log)."""
+    if not workers.exists():
+        return 0
+    with open(workers, newline="") as f:
+        return sum(row["moved"] == "True" for row in csv.DictReader(f))
+
+
 def export_record(run_dir: Path, results: Path, wall_time_s: float) -> Path:
     """Copy the small files of a finished run into results/<run_id>/ and write record.json last
     (its presence marks the record complete, so an interrupted export is redone)."""
     target = results / run_dir.name
     target.mkdir(parents=True, exist_ok=True)
-    for name in ("config.json", "metrics.csv", "evaluations.csv"):
+    for name in ("config.json", "metrics.csv", "evaluations.csv", "workers.csv"):
         if (run_dir / name).exists():  # a curriculum that never reports writes no metrics.csv
             shutil.copyfile(run_dir / name, target / name)
     for name in ("trace.csv", "particles.csv"):
@@ -48,6 +57,7 @@ def export_record(run_dir: Path, results: Path, wall_time_s: float) -> Path:
         "wall_time_s": round(wall_time_s, 1),
         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "commit": current_commit(),
+        "moves": _moves(run_dir / "workers.csv"),
         "machine": {"node": platform.node(), "processor": platform.processor(), "python": platform.python_version()},
     }
     (target / RECORD).write_text(json.dumps(record, indent=2))

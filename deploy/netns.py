@@ -186,6 +186,11 @@ class Lab:
         flags = re.search(r"<([^>]*)>", line)
         return flags is None or "UP" not in flags.group(1).split(",")
 
+    def kill(self, host: str) -> None:
+        """SIGKILL every process running on `host`, as when the machine dies (cut it first, so that no
+        connection reset reaches its peers either)."""
+        _kill_inside(self.hosts[host].netns)
+
     @contextlib.contextmanager
     def partition(self, host: str, seconds: float | None = None) -> Iterator[None]:
         """`host` cut off for the block (and at least `seconds`), then plugged back in, whatever happens."""

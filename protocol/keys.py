@@ -68,6 +68,16 @@ class RunKeys:
         return f"{self.prefix}/status"
 
     @property
+    def checkpoint_put(self) -> str:
+        """A queryable of the teacher: a worker sends its learner checkpoint here, a piece per query."""
+        return f"{self.prefix}/checkpoint/put"
+
+    @property
+    def checkpoint_get(self) -> str:
+        """A queryable of the teacher: a worker that joins asks here for the run's learner checkpoint."""
+        return f"{self.prefix}/checkpoint/get"
+
+    @property
     def alive_teacher(self) -> str:
         return f"{self.prefix}/alive/teacher"
 
@@ -118,6 +128,14 @@ class NamespaceKeys:
         return f"{self.prefix}/*/alive/worker/*"
 
     @property
+    def checkpoint_put(self) -> str:
+        return f"{self.prefix}/*/checkpoint/put"
+
+    @property
+    def checkpoint_get(self) -> str:
+        return f"{self.prefix}/*/checkpoint/get"
+
+    @property
     def lease(self) -> str:
         """The job's one lease key (a queryable of the teacher): a pulling worker asks it for the next
         waiting run. One level above the run keys, so no run wildcard matches it and no run id can
@@ -129,12 +147,12 @@ class NamespaceKeys:
 class ParsedKey:
     namespace: str
     run_id: str
-    channel: str  # hello, contexts, episodes, acks, eval, status, alive/teacher, alive/worker
+    channel: str  # hello, contexts, episodes, acks, eval, status, alive/teacher, alive/worker, checkpoint/put|get
     worker_id: str | None = None
 
 
 _CHANNELS = {"hello": 0, "episodes": 0, "eval": 0, "status": 0, "contexts": 1, "acks": 1,
-             "alive/teacher": 0, "alive/worker": 1}
+             "alive/teacher": 0, "alive/worker": 1, "checkpoint/put": 0, "checkpoint/get": 0}
 
 
 def parse_key(key: str) -> ParsedKey:

@@ -25,9 +25,11 @@ __all__ = [
     "EvaluationMessage", "Status", "Message", "KINDS", "Limits", "limits_for", "largest_limit",
     "to_bytes", "from_bytes", "REFUSALS", "RETRYABLE_REFUSALS", "MAX_SIGNALS",
     "LeaseRequest", "LeaseOffer", "LEASE_REFUSALS", "LEASE_ENDINGS", "MAX_PRESETS",
+    "CheckpointChunk", "CheckpointAck", "CheckpointRequest", "CHECKPOINT_REFUSALS", "CHECKPOINT_CHUNK_BYTES",
+    "MAX_CHECKPOINT_BYTES",
 ]
 
-PROTOCOL_VERSION = 4
+PROTOCOL_VERSION = 5
 SMALL_MESSAGE_BYTES = 64 * 1024
 MAX_TEXT_LEN = 256
 MAX_SIGNALS = 4  # learner signals per episode (e.g. PLR's value estimates), each one float per step
@@ -44,6 +46,16 @@ LEASE_REFUSALS = ("nothing_waiting", "job_done", "protocol_version", "bad_reques
 # throughout) or otherwise (`released`: offer the run again).
 LEASE_ENDINGS = ("finished", "released")
 MAX_PRESETS = 16  # presets one pulling worker names as those it can run
+# A learner checkpoint travels to its run's teacher in pieces of at most CHECKPOINT_CHUNK_BYTES, one query
+# each (the reply is the teacher's CheckpointAck, sent once the piece is written), so that any host can
+# resume the run's learner. MAX_CHECKPOINT_BYTES bounds the whole (a stump-tracks SAC learner with its
+# Adam states is 5.9 MB: bench/checkpoint_sizes.py).
+CHECKPOINT_CHUNK_BYTES = 512 * 1024
+MAX_CHECKPOINT_BYTES = 256 * 1024 * 1024
+# Why a teacher does not store a piece: the run is unknown or stopped, the sender is not the run's
+# current worker, the checkpoint is older than the one stored, a piece is missing before this one, or
+# the whole does not match its size or digest. None is worth sending again as it is.
+CHECKPOINT_REFUSALS = ("unknown_run", "run_failed", "not_the_runs_worker", "stale", "out_of_order", "bad_checkpoint")
 INT64_MAX = 2**63 - 1
 F64 = (np.dtype("<f8"),)
 F32 = (np.dtype("<f4"),)
@@ -253,6 +265,35 @@ class PolicySpec:
         return {"weights": [arrays.wire(w) for w in value.weights], "biases": [arrays.wire(b) for b in value.biases],
                 "activation": value.activation, "log_std": arrays.wire(value.log_std),
                 "action_low": arrays.wire(value.action_low), "action_high": arrays.wire(value.action_high)}
+
+
+@dataclass(frozen=True)
+class Blob:
+    """Raw bytes (a msgpack bin) of at most `max_len`."""
+
+    max_len: int
+
+    def check(self, value: Any, path: str, ctx: _Checker) -> bytes:
+        if not isinstance(value, bytes):
+            raise ProtocolError(path, f"expected bytes, got {type(value).__name__}")
+        if len(value) > self.max_len:
+            raise ProtocolError(path, f"{len(value)} bytes, more than {self.max_len}")
+        return value
+
+    def wire(self, value: Any) -> Any:
+        return bytes(value) if isinstance(value, (bytearray, memoryview)) else value
+
+
+class Sha256:
+    """A SHA-256 digest in lowercase hex."""
+
+    def check(self, value: Any, path: str, ctx: _Checker) -> str:
+        if not isinstance(value, str) or len(value) != 64 or any(c not in "0123456789abcdef" for c in value):
+            raise ProtocolError(path, "expected a SHA-256 digest: 64 lowercase hex digits")
+        return value
+
+    def wire(self, value: Any) -> Any:
+        return value
 
 
 class ConfigMap:
@@ -528,9 +569,87 @@ class LeaseOffer:
         return cls(refusal, reason)
 
 
-Message = Hello | Welcome | ContextBatch | EpisodeMessage | Ack | EvaluationMessage | Status | LeaseRequest | LeaseOffer
+@dataclass(eq=False)
+class CheckpointChunk:
+    """Worker -> teacher (query payload on the run's `checkpoint/put`), and teacher -> worker (the reply
+    on `checkpoint/get`): piece `index` of `count` of a learner checkpoint (student_worker.learner_state)
+    taken by `worker_id` after `epoch` epochs, `total_bytes` long in all with digest `sha256`. In a reply
+    only, `count` 0 (no data, index 0, total 0) says the teacher holds no learner checkpoint of the run."""
+
+    kind: ClassVar[str] = "checkpoint_chunk"
+    run_id: str = _f(Name())
+    worker_id: str = _f(Name())
+    epoch: int = _f(Int())
+    index: int = _f(Int())
+    count: int = _f(Int())
+    total_bytes: int = _f(Int())
+    sha256: str = _f(Sha256())
+    data: bytes = _f(Blob(CHECKPOINT_CHUNK_BYTES))
+    version: int = _version()
+
+    def __post_init__(self) -> None:
+        if self.count == 0:
+            if self.index or self.total_bytes or self.data:
+                raise ProtocolError("checkpoint_chunk.count", "count 0 (no checkpoint) goes with no data, "
+                                    "index 0 and total_bytes 0")
+            return
+        if not self.index < self.count:
+            raise ProtocolError("checkpoint_chunk.index", f"{self.index} is not below count {self.count}")
+        if not 0 < self.total_bytes <= MAX_CHECKPOINT_BYTES:
+            raise ProtocolError("checkpoint_chunk.total_bytes",
+                                f"{self.total_bytes} not in [1, {MAX_CHECKPOINT_BYTES}]")
+        if self.count != -(-self.total_bytes // CHECKPOINT_CHUNK_BYTES):
+            raise ProtocolError("checkpoint_chunk.count", f"{self.total_bytes} bytes go in "
+                                f"{-(-self.total_bytes // CHECKPOINT_CHUNK_BYTES)} pieces, not {self.count}")
+        last = self.total_bytes - (self.count - 1) * CHECKPOINT_CHUNK_BYTES
+        expected = last if self.index == self.count - 1 else CHECKPOINT_CHUNK_BYTES
+        if len(self.data) != expected:
+            raise ProtocolError("checkpoint_chunk.data", f"{len(self.data)} bytes where piece {self.index} has "
+                                f"{expected}")
+
+    @classmethod
+    def pieces(cls, run_id: str, worker_id: str, epoch: int, data: bytes, sha256: str) -> list[CheckpointChunk]:
+        """A whole checkpoint cut into its pieces."""
+        count = -(-len(data) // CHECKPOINT_CHUNK_BYTES)
+        return [cls(run_id, worker_id, epoch, i, count, len(data), sha256,
+                    data[i * CHECKPOINT_CHUNK_BYTES:(i + 1) * CHECKPOINT_CHUNK_BYTES]) for i in range(count)]
+
+
+@dataclass(eq=False)
+class CheckpointAck:
+    """Teacher -> worker (reply to a CheckpointChunk put): the piece is written (`refusal` ""), and with
+    the last piece the whole checkpoint is durable beside the run; else one of CHECKPOINT_REFUSALS."""
+
+    kind: ClassVar[str] = "checkpoint_ack"
+    run_id: str = _f(Name())
+    epoch: int = _f(Int())
+    index: int = _f(Int())
+    refusal: str = _f(Choice(("",) + CHECKPOINT_REFUSALS))
+    reason: str = _f(Text())
+    version: int = _version()
+
+    @property
+    def accepted(self) -> bool:
+        return self.refusal == ""
+
+
+@dataclass(eq=False)
+class CheckpointRequest:
+    """Worker -> teacher (query payload on the run's `checkpoint/get`): piece `index` of the run's
+    stored learner checkpoint, answered with a CheckpointChunk."""
+
+    kind: ClassVar[str] = "checkpoint_request"
+    run_id: str = _f(Name())
+    worker_id: str = _f(Name())
+    index: int = _f(Int())
+    version: int = _version()
+
+
+Message = (Hello | Welcome | ContextBatch | EpisodeMessage | Ack | EvaluationMessage | Status | LeaseRequest
+           | LeaseOffer | CheckpointChunk | CheckpointAck | CheckpointRequest)
 KINDS: dict[str, type] = {cls.kind: cls for cls in (Hello, Welcome, ContextBatch, EpisodeMessage, Ack,
-                                                    EvaluationMessage, Status, LeaseRequest, LeaseOffer)}
+                                                    EvaluationMessage, Status, LeaseRequest, LeaseOffer,
+                                                    CheckpointChunk, CheckpointAck, CheckpointRequest)}
 
 
 # --- size limits ---------------------------------------------------------------------------------
@@ -575,6 +694,7 @@ def limits_for(preset: Preset) -> Limits:
     max_bytes = dict.fromkeys(KINDS, SMALL_MESSAGE_BYTES)
     max_bytes["episode"] = _headroom(len(to_bytes(episode))) + POLICY_BYTES
     max_bytes["status"] = max(SMALL_MESSAGE_BYTES, _headroom(len(to_bytes(status))))
+    max_bytes["checkpoint_chunk"] = CHECKPOINT_CHUNK_BYTES + 4096
     return Limits(preset, max_bytes)
 
 

@@ -5,6 +5,8 @@
     obs, info = env.reset()          # the next context the teacher dealt
     ...                              # any training loop; each finished episode is reported
     env.evaluate(act, epoch, env.total_steps)   # the run's evaluations.csv row of this epoch
+    env.save_learner(epoch, data)    # optional: the learner's checkpoint, kept by the teacher, so that
+    env.load_learner()               #   the run can go on from it on another host
     env.finish(); env.close()        # wait for the last acknowledgements
 
 The guarantees are the SB3 worker's (it uses this wrapper): contexts come under the credit window,
@@ -145,6 +147,19 @@ class TeacherContexts(ContextualRecorder):
 
     def report_evaluation(self, epoch: int, env_steps: int, result: EvaluationResult) -> None:
         self.connection.report_evaluation(epoch, env_steps, result)
+
+    def save_learner(self, epoch: int, data: bytes) -> bool:
+        """Keep `data`, this learner's checkpoint after `epoch` epochs in any format of the learner's own,
+        at the teacher (pieces, digest-checked, durable before the last ack): a worker on another host
+        then resumes the run from it with `load_learner`. True once stored. The teacher never reads it;
+        the loader must (load parameters only, never unpickle what came over the network)."""
+        return self.connection.send_checkpoint(epoch, data)
+
+    def load_learner(self, newer_than: int = -1) -> tuple[int, bytes] | None:
+        """The run's learner checkpoint at the teacher, if one of a later epoch than `newer_than` is
+        stored: (its epoch, its bytes); else None."""
+        fetched = self.connection.fetch_checkpoint(newer_than)
+        return None if fetched is None else (fetched[0], fetched[2])
 
     def finish(self, ack_timeout_s: float = 60.0) -> None:
         """Wait until the teacher has acknowledged every episode and evaluation sent."""

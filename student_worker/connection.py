@@ -24,10 +24,11 @@ import zenoh
 from protocol.codec import ProtocolError
 from protocol.episode import Episode
 from protocol.keys import RunKeys
-from protocol.messages import Limits, from_bytes, limits_for, to_bytes
+from protocol.messages import CheckpointChunk, CheckpointRequest, Limits, from_bytes, limits_for, to_bytes
 from protocol.presets import get_preset
 from protocol.runspec import RunSpec
 from student_worker.evaluation import EvaluationResult
+from student_worker.learner_state import digest
 from student_worker.session import Sends, StudentSession, WorkerRefused
 from student_worker.spool import Spool
 
@@ -35,6 +36,7 @@ log = logging.getLogger("cpdrl.worker")
 BLOCK, RELIABLE = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
 POLL_S = 0.2
 HELLO_TIMEOUT_S = 2.0
+CHECKPOINT_TIMEOUT_S = 10.0  # per piece: the teacher's loop answers between curriculum updates
 
 
 def default_worker_id(run_id: str) -> str:
@@ -165,6 +167,61 @@ class TeacherConnection:
                 f"{len(self.session.unacked)} episodes and {len(self.session.unacked_evals)} evaluations "
                 f"still unacknowledged after {ack_timeout_s:.0f} s"
             )
+
+    # -- the learner checkpoint at the teacher --------------------------------------------------
+
+    def send_checkpoint(self, epoch: int, data: bytes) -> bool:
+        """Give the teacher this learner checkpoint, a piece per query, each answered once written: then
+        a worker on any host can resume the run's learner. False (and a warning) when the teacher refuses
+        or does not answer: the checkpoint on this host stands, and the next one is sent whole again."""
+        if not self.session.joined or self.session.teacher_lost:
+            return False
+        for piece in CheckpointChunk.pieces(self.keys.run_id, self.worker_id, epoch, data, digest(data)):
+            ack = self._ask(self.keys.checkpoint_put, piece, "checkpoint_ack")
+            if ack is None or not ack.accepted:
+                log.warning("the teacher did not store the learner checkpoint of epoch %d (piece %d): %s", epoch,
+                            piece.index, ack.reason if ack is not None else "no answer")
+                return False
+        return True
+
+    def fetch_checkpoint(self, newer_than: int) -> tuple[int, str, bytes] | None:
+        """The run's learner checkpoint at the teacher, if it is of a later epoch than `newer_than`:
+        (epoch, the worker that took it, its bytes), its digest checked; else None."""
+        first = self._piece(0)
+        if first is None or first.count == 0 or first.epoch <= newer_than:
+            return None
+        pieces = [first]
+        for index in range(1, first.count):
+            piece = self._piece(index)
+            if piece is None or (piece.epoch, piece.sha256) != (first.epoch, first.sha256):
+                log.warning("the teacher's learner checkpoint changed or went while it was fetched")
+                return None
+            pieces.append(piece)
+        data = b"".join(piece.data for piece in pieces)
+        if digest(data) != first.sha256:
+            log.warning("the teacher's learner checkpoint does not match its digest; not loading it")
+            return None
+        return first.epoch, first.worker_id, data
+
+    def _piece(self, index: int) -> CheckpointChunk | None:
+        request = CheckpointRequest(self.keys.run_id, self.worker_id, index)
+        return self._ask(self.keys.checkpoint_get, request, "checkpoint_chunk")
+
+    def _ask(self, key: str, message: Any, reply_kind: str) -> Any:
+        """One query's answer, validated; None (logged) when no teacher answered, it answered with an
+        error, or its answer cannot be read."""
+        for reply in self.zenoh.get(key, payload=to_bytes(message), timeout=CHECKPOINT_TIMEOUT_S):
+            if reply.ok is None:
+                log.warning("the teacher refused a %s: %s", message.kind,
+                            reply.err.payload.to_bytes().decode(errors="replace")[:200])
+                return None
+            try:
+                return from_bytes(reply.ok.payload.to_bytes(), reply_kind, self.limits)
+            except ProtocolError as error:
+                log.warning("cannot read the teacher's answer to a %s: %s", message.kind, error)
+                return None
+        log.warning("no teacher answered a %s on %s", message.kind, key)
+        return None
 
     # -- the inbox -------------------------------------------------------------------------------
 

@@ -39,10 +39,16 @@ EXIT_INTERRUPTED = 130
 
 
 def default_puller_id() -> str:
-    """<host>-<pid>: unique among the pullers of a job (each child is `<host>-<run id>`, the single-run
-    worker's own default, so a run leased to this host again finds its spool and learner checkpoint)."""
+    """<host>-<pid>: unique among the pullers of a job."""
     host = "".join(ch if ch.isalnum() or ch in "-_." else "-" for ch in socket.gethostname())[:40]
     return check_name(f"{host}-{os.getpid()}"[-64:].lstrip("-._") or f"puller-{os.getpid()}", "worker_id")
+
+
+def child_worker_id(puller_id: str, run_id: str) -> str:
+    """The worker id of the child that trains `run_id` for this puller: `<puller id>-<run id>` (its last 64
+    characters), unique to the pair, so the teacher sees a run that passes to another puller (another
+    host) as moved, and the child finds the learner checkpoint it resumes from at the teacher."""
+    return check_name(f"{puller_id}-{run_id}"[-64:].lstrip("-._") or run_id, "worker_id")
 
 
 class PullingWorker:

@@ -6,7 +6,6 @@ to Zenoh): the learner cannot tell, which is what lets the two be compared bit f
 from __future__ import annotations
 
 from collections.abc import Callable
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -19,6 +18,7 @@ import student_worker.envs  # noqa: F401  (registers the environments)
 from protocol.presets import Preset
 from student_worker.contextual import EnvWrapper, SignalHook, TruncationAsTermination
 from student_worker.evaluation import EvaluationResult, evaluate_protocol
+from student_worker.learner_state import learner_bytes, load_learner_bytes
 from student_worker.learners import make_ppo, make_sac
 from student_worker.policy_export import on_change
 from student_worker.seeds import StudentSeeds
@@ -113,10 +113,16 @@ class Student:
             name: LEARNER_SIGNALS[name](self.model, observations[:-1]) for name in signals
         }
 
-    def restore(self, model_path: Path, epoch: int) -> None:
-        """Continue from a checkpoint taken after `epoch` epochs (SAC's replay buffer is not in it)."""
-        self.model = silenced(type(self.model).load(model_path, env=self.vec_env, device="cpu"))
-        self.epoch = epoch
+    def learner_state(self) -> bytes:
+        """The learner now, parameters only (student_worker.learner_state): a checkpoint's bytes."""
+        return learner_bytes(self.model, self.epoch)
+
+    def restore(self, data: bytes) -> None:
+        """Continue from a checkpoint's bytes (SAC's replay buffer is not in it); CheckpointRefused,
+        with the learner unchanged, if they are not a checkpoint of this learner. The env is reset
+        before the next step, as after SB3's own load."""
+        self.epoch = load_learner_bytes(data, self.model)
+        self.model._last_obs = None
 
     def evaluate(self, epoch: int) -> EvaluationResult:
         """The preset's protocol on fresh evaluation contexts, with RNGs of its own (never the run's)."""

@@ -2,7 +2,8 @@
 
 The learner's env is a client.TeacherContexts over the worker's TeacherConnection, as any learner's
 would be; this module adds what an SB3 run needs around it: the learner checkpoint at every
-evaluation (and a restart from it), and the summary file.
+evaluation, kept on this host and sent to the teacher, a restart from the newer of the two (so a run
+whose host was lost goes on from its last checkpoint on another one), and the summary file.
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from student_worker.checkpoints import LearnerCheckpoints
 from student_worker.client import TeacherContexts
 from student_worker.connection import TeacherConnection, default_worker_id
 from student_worker.evaluation import EvaluationResult
+from student_worker.learner_state import CheckpointRefused
 from student_worker.session import WorkerRefused
 from student_worker.training import Student
 
@@ -52,19 +54,41 @@ class StudentWorker:
             policy=self.connection.session.needs_policy,
         )
         resent = self.connection.restore_spool()
-        if self.checkpoints.restore(self.student) or resent:
+        restored = self.checkpoints.restore(self.student)
+        if restored or resent:
             log.warning("resent %d unacknowledged episodes", resent)
+        self.restore_from_teacher(newer_than=self.student.epoch if restored else -1)
         self.student.train(spec.epochs)
-        self.checkpoints.save(self.student)
+        self.save_checkpoint()
         try:
             self.connection.finish(ack_timeout_s)
         finally:
             self.write_summary()
         return spec
 
+    def restore_from_teacher(self, newer_than: int) -> None:
+        """Take the teacher's copy of the learner when it is of a later epoch than `newer_than` (this
+        host's, -1 for none: a run that moved here from a lost host): the run goes on from its last
+        checkpoint anywhere."""
+        fetched = self.connection.fetch_checkpoint(newer_than)
+        if fetched is None:
+            return
+        epoch, taken_by, data = fetched
+        try:
+            self.student.restore(data)
+        except CheckpointRefused as error:
+            log.warning("the teacher's learner checkpoint was refused (%s); going on without it", error)
+            return
+        log.warning("resumed the learner at epoch %d from the teacher's copy (taken by %s)", epoch, taken_by)
+
     def on_evaluation(self, epoch: int, env_steps: int, result: EvaluationResult) -> None:
         self.connection.report_evaluation(epoch, env_steps, result)
-        self.checkpoints.save(self.student)
+        self.save_checkpoint()
+
+    def save_checkpoint(self) -> None:
+        """On this host, then at the teacher (where any host finds it)."""
+        data = self.checkpoints.save(self.student)
+        self.connection.send_checkpoint(self.student.epoch, data)
 
     def write_summary(self) -> None:
         """What this worker sent and had acknowledged, for the operator (and the delivery tests)."""

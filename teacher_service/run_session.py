@@ -33,6 +33,7 @@ class Outcome:
     # contexts in use, every PARTICLE_SNAPSHOT_EVERY updates
     particles: list[dict[str, Any]] = field(default_factory=list)
     evaluations: list[dict[str, Any]] = field(default_factory=list)  # rows for evaluations.csv
+    joins: list[dict[str, Any]] = field(default_factory=list)  # rows for workers.csv: who served the run from when
     updated: bool = False  # the distribution changed (checkpoint)
     acks: dict[str, list[int]] = field(default_factory=dict)  # worker -> seqs, sent once the above is durable
     eval_acks: dict[str, list[int]] = field(default_factory=dict)  # worker -> evaluated epochs, likewise
@@ -45,6 +46,7 @@ class Outcome:
         self.updates += other.updates
         self.particles += other.particles
         self.evaluations += other.evaluations
+        self.joins += other.joins
         self.updated |= other.updated
         for worker, seqs in other.acks.items():
             self.acks.setdefault(worker, []).extend(seqs)
@@ -61,6 +63,7 @@ class RunSession:
         self.curriculum = make_curriculum(spec.method, self.preset, spec.seed, **spec.curriculum)
         self.dealer = ContextDealer(self.curriculum, spec.window)
         self.worker: str | None = None
+        self.last_worker: str | None = None  # the worker that joined last: another one joining moves the run
         self.next_seq: dict[str, int] = {}
         self.held: dict[str, dict[int, EpisodeMessage]] = {}
         self.outstanding: dict[int, DealtContext] = {d.context_id: d for d in self.dealer.initial()}
@@ -87,12 +90,17 @@ class RunSession:
                           f"run {self.spec.run_id} uses preset {self.spec.preset!r}, the worker has {preset!r}")
         if self.worker not in (None, worker_id):
             return refuse("busy", f"run {self.spec.run_id} already has a live worker ({self.worker})")
-        self.worker = worker_id
+        moved = self.last_worker not in (None, worker_id)
+        self.worker = self.last_worker = worker_id
         self.counts["joins"] += 1
+        if moved:
+            self.counts["moves"] += 1
         self.next_seq.setdefault(worker_id, 0)
         welcome = Welcome(self.spec.run_id, "", "", self.spec.to_config(), self.next_seq[worker_id] - 1,
                           list(self.signals), self.needs_policy)
-        return Outcome(welcome=welcome, contexts=sorted(self.outstanding.values(), key=lambda d: d.context_id))
+        join = {"worker_id": worker_id, "episodes": self.dealer.applied, "env_steps": self.env_steps, "moved": moved}
+        return Outcome(welcome=welcome, contexts=sorted(self.outstanding.values(), key=lambda d: d.context_id),
+                       joins=[join])
 
     def worker_lost(self, worker_id: str) -> None:
         """Its outstanding contexts stay outstanding: they go to the next worker that joins."""
@@ -260,6 +268,7 @@ class RunSession:
             "counts": dict(self.counts),
             "env_steps": self.env_steps,
             "evaluated_epochs": sorted(self.evaluated_epochs),
+            "last_worker": self.last_worker,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -274,6 +283,7 @@ class RunSession:
         self.counts = Counter(state["counts"])
         self.env_steps = int(state["env_steps"])
         self.evaluated_epochs = {int(e) for e in state["evaluated_epochs"]}
+        self.last_worker = state.get("last_worker")  # absent in checkpoints of cpdrl before protocol 5
         self.worker = None
         self.held = {}
 

@@ -168,6 +168,7 @@ class RunStore:
         self.evaluations = CsvLog(self.dir / "evaluations.csv")
         self.trace = CsvLog(self.dir / "trace.csv")
         self.particles = CsvLog(self.dir / "particles.csv")
+        self.workers = CsvLog(self.dir / "workers.csv")  # every join: the worker, from which episode, moved or not
         # Made now, not at the first evaluation, where its start-up (~0.3 s) would stall the run.
         self._tensorboard = SummaryWriter(str(self.dir / "tensorboard"))
 

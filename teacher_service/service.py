@@ -1,7 +1,9 @@
 """The teacher process: hosts many runs behind one Zenoh session.
 
 Zenoh callbacks only enqueue (DESIGN.md rule 4); one loop validates each message (rule 5), hands it to
-its run's RunSession, makes the episode log durable, and only then acknowledges and deals contexts.
+its run's RunSession, makes the episode logs durable (all runs' at once), and only then acknowledges.
+Nothing in the loop waits on the network: even the liveliness check of a worker whose token went is
+answered through the inbox.
 A run that raises (a bug, a lost run directory) is stopped alone: its messages are refused from then
 on, its status says why, and the other runs go on. Pulling workers ask the job's `lease` key for a run
 (teacher_service.leases has the rules); the same loop answers them, one at a time.
@@ -17,6 +19,7 @@ import time
 import traceback
 from collections import Counter
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -26,9 +29,10 @@ import zenoh
 
 from protocol.codec import ProtocolError
 from protocol.keys import NamespaceKeys, ParsedKey, RunKeys, parse_key
-from protocol.messages import Ack, LeaseOffer, Limits, Status, Welcome, from_bytes, limits_for, to_bytes
+from protocol.messages import Ack, LeaseOffer, Limits, Message, Status, Welcome, from_bytes, limits_for, to_bytes
 from protocol.presets import get_preset
 from protocol.runspec import RunSpec
+from teacher_service.learner_store import LearnerStore
 from teacher_service.leases import FINISHED_FILE, GRACE_S, OFFER_S, Finished, Leases
 from teacher_service.run_session import Outcome, RunSession
 from teacher_service.run_store import EpisodeLog, RunStore
@@ -37,6 +41,8 @@ from teacher_service.state_hash import state_digest
 log = logging.getLogger("cpdrl.teacher")
 BLOCK, RELIABLE = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
 DRAIN = 256  # messages handled per loop turn before the log is synced and acks go out
+SYNC_THREADS = 8  # concurrent fsyncs of a group commit (8 gave the most here: bench/group_commit.py)
+ALIVE_QUERY_S = 2.0  # the liveliness query is answered from the routing tables, in milliseconds
 MAX_REASON = 200  # characters of a failed run's reason in its status (a Text field; the traceback is in FAILED)
 
 
@@ -48,6 +54,7 @@ class HostedRun:
         self.keys = RunKeys(namespace, spec.run_id)
         self.limits: Limits = limits_for(self.session.preset)
         self.store = RunStore(out_dir, spec.run_id, spec.to_config(), resume=resume)
+        self.learner = LearnerStore(self.store.dir)  # the learner checkpoint any host resumes the run from
         self.zenoh = session
         self.token: Any = None  # declared once the service listens, so a worker never calls too early
         self.status_publisher = session.declare_publisher(self.keys.status)
@@ -130,6 +137,7 @@ class TeacherService:
         self.inbox: queue.Queue[tuple[str, Any, Any]] = queue.Queue()
         self.rejections: Counter[str] = Counter()
         self.status_period = status_period
+        self._syncs = ThreadPoolExecutor(SYNC_THREADS, thread_name_prefix="cpdrl-fsync")
         # A run of a resumed job that never started has nothing to resume: it starts fresh.
         started = {s.run_id for s in specs if (Path(out_dir) / s.run_id / "config.json").exists()}
         self.runs = {
@@ -161,11 +169,17 @@ class TeacherService:
                 self.namespace.alive_workers, lambda s: put(("alive", str(s.key_expr), s.kind)), history=True
             ),
             session.declare_queryable(self.namespace.lease, lambda q: put(("lease", str(q.key_expr), q))),
+            session.declare_queryable(self.namespace.checkpoint_put,
+                                      lambda q: put(("checkpoint_put", str(q.key_expr), q))),
+            session.declare_queryable(self.namespace.checkpoint_get,
+                                      lambda q: put(("checkpoint_get", str(q.key_expr), q))),
         ]
         for run in self.runs.values():
             run.token = session.liveliness().declare_token(run.keys.alive_teacher)
         self.handlers: dict[str, Callable[[HostedRun, ParsedKey, Any], Outcome | None]] = {
             "hello": self._hello, "episode": self._episode, "evaluation": self._evaluation, "alive": self._alive,
+            "alive_checked": self._alive_checked,
+            "checkpoint_put": self._checkpoint_put, "checkpoint_get": self._checkpoint_get,
         }
 
     # -- the loop --------------------------------------------------------------------------------
@@ -199,13 +213,31 @@ class TeacherService:
         self._commit_all(outcomes)
 
     def _commit_all(self, outcomes: dict[str, Outcome]) -> None:
+        """Commit every run's outcome of this loop turn. The episode logs of all runs are fsynced at once
+        (a group commit: concurrent fsyncs share the filesystem's journal commits; 3.5x faster than one
+        after another for 64 runs here, bench/group_commit.py), and each run's acks wait for its own log only."""
+        staged: list[tuple[HostedRun, Outcome]] = []
         for run_id, outcome in outcomes.items():
             run = self.runs[run_id]
             try:
-                self._commit(run, outcome)
+                self._stage(run, outcome)
+                staged.append((run, outcome))
             except Exception as error:  # noqa: BLE001  (any failure of one run must not stop the others)
                 self._fail(run, error)
         outcomes.clear()
+        logs = [run for run, outcome in staged if outcome.log_records]
+        if len(logs) > 1:
+            failures = list(self._syncs.map(_sync_error, logs))
+        else:
+            failures = [_sync_error(run) for run in logs]
+        failed = {run.session.spec.run_id: error for run, error in zip(logs, failures) if error is not None}
+        for run, outcome in staged:
+            try:
+                if run.session.spec.run_id in failed:
+                    raise failed[run.session.spec.run_id]
+                self._commit(run, outcome)
+            except Exception as error:  # noqa: BLE001  (any failure of one run must not stop the others)
+                self._fail(run, error)
 
     def _handle(self, item: tuple[str, Any, Any], outcomes: dict[str, Outcome]) -> None:
         kind, key, payload = item
@@ -222,7 +254,7 @@ class TeacherService:
             run = self.runs.get(parsed.run_id)
             if run is None or parsed.namespace != self.namespace.namespace:
                 raise ProtocolError("key", f"no run {parsed.run_id!r} here", "unknown_run")
-            if run.failed and kind != "alive":
+            if run.failed and kind not in ("alive", "alive_checked"):
                 raise ProtocolError("run_id", f"run {parsed.run_id} failed on the teacher ({run.failed}); "
                                     "see FAILED in its run directory and the teacher's log", "run_failed")
             outcome = self.handlers[kind](run, parsed, payload)
@@ -231,16 +263,14 @@ class TeacherService:
         except ProtocolError as error:
             self.rejections[f"rejected_{error.reason_code}"] += 1
             log.warning("rejected %s on %s: %s", kind, key[:120], error)
-            if kind == "hello":
-                _refuse_hello(payload, key, error)
+            _refuse_query(kind, payload, key, error)
         except Exception as error:  # noqa: BLE001  (any failure of one run must not stop the others)
             if run is None:
                 raise
             outcomes.pop(run.session.spec.run_id, None)  # not durable, so never acknowledged
             self._fail(run, error)
-            if kind == "hello":
-                _refuse_hello(payload, key, ProtocolError(
-                    "run_id", f"run {run.session.spec.run_id} failed on the teacher ({run.failed})", "run_failed"))
+            _refuse_query(kind, payload, key, ProtocolError(
+                "run_id", f"run {run.session.spec.run_id} failed on the teacher ({run.failed})", "run_failed"))
 
     def _episode(self, run: HostedRun, parsed: ParsedKey, payload: bytes) -> Outcome:
         message = from_bytes(payload, "episode", run.limits)
@@ -253,9 +283,19 @@ class TeacherService:
         return run.session.receive_evaluation(message)
 
     def _alive(self, run: HostedRun, parsed: ParsedKey, kind: zenoh.SampleKind) -> None:
+        """A worker's token went: ask whether one is on its key now, without waiting in this loop (the
+        answer comes back through the inbox as `alive_checked`)."""
         if kind != zenoh.SampleKind.DELETE or not parsed.worker_id:
             return
-        if self._token_alive(run.keys.alive_worker(parsed.worker_id)):
+        key = run.keys.alive_worker(parsed.worker_id)
+        replies: list[bool] = []
+        self.zenoh.liveliness().get(key, zenoh.handlers.Callback(
+            lambda reply: replies.append(reply.ok is not None),
+            lambda: self.inbox.put(("alive_checked", key, any(replies))),  # called once the query is over
+        ), timeout=ALIVE_QUERY_S)
+
+    def _alive_checked(self, run: HostedRun, parsed: ParsedKey, still_alive: bool) -> None:
+        if still_alive:
             # The loss of an old connection, reported after the worker reconnected and joined
             # again (seen after a teacher stalled past its lease): the worker is still here.
             run.session.counts["stale_worker_losses"] += 1
@@ -270,14 +310,32 @@ class TeacherService:
         log.exception("run %s failed and is stopped; the other runs go on", run.session.spec.run_id)
         run.fail(error)
 
-    def _token_alive(self, key: str) -> bool:
-        """Whether a liveliness token on `key` exists now (the query is answered from the routing
-        tables, in milliseconds)."""
-        return any(reply.ok is not None for reply in self.zenoh.liveliness().get(key, timeout=2.0))
+    def _checkpoint_put(self, run: HostedRun, parsed: ParsedKey, query: Any) -> None:
+        """A piece of the learner checkpoint of the run's current worker, written before its ack."""
+        chunk = from_bytes(_query_payload(query), "checkpoint_chunk", run.limits)
+        _check_run_id(chunk.run_id, parsed.run_id)
+        ack = run.learner.receive(chunk, run.session.worker)
+        if not ack.accepted:
+            run.session.counts[f"checkpoint_{ack.refusal}"] += 1
+            log.warning("run %s: refused a learner checkpoint piece of %s: %s", parsed.run_id, chunk.worker_id,
+                        ack.reason)
+        elif chunk.index == chunk.count - 1:
+            run.session.counts["learner_checkpoints"] += 1
+            log.info("run %s: learner checkpoint of epoch %d stored (%d bytes, from %s)", parsed.run_id, chunk.epoch,
+                     chunk.total_bytes, chunk.worker_id)
+        _reply(query, ack)
+
+    def _checkpoint_get(self, run: HostedRun, parsed: ParsedKey, query: Any) -> None:
+        """A piece of the run's stored learner checkpoint (count 0: there is none yet)."""
+        request = from_bytes(_query_payload(query), "checkpoint_request", run.limits)
+        _check_run_id(request.run_id, parsed.run_id)
+        piece = run.learner.piece(request)
+        if piece is None:
+            raise ProtocolError("checkpoint_request.index", f"{request.index} is past the stored checkpoint's end")
+        _reply(query, piece)
 
     def _hello(self, run: HostedRun, parsed: ParsedKey, query: Any) -> Outcome | None:
-        raw = query.payload.to_bytes() if query.payload is not None else b""
-        hello = from_bytes(raw, "hello", run.limits)
+        hello = from_bytes(_query_payload(query), "hello", run.limits)
         _check_run_id(hello.run_id, run.session.spec.run_id)
         now = time.monotonic()
         refused = self.leases.check_join(hello.run_id, hello.worker_id, hello.lease_id, now)
@@ -305,9 +363,8 @@ class TeacherService:
     def _lease(self, query: Any) -> None:
         """Answer a LeaseRequest with an offer or a typed refusal; a request that cannot be read gets a
         `bad_request` (or `protocol_version`) refusal, counted like any rejected message."""
-        raw = query.payload.to_bytes() if query.payload is not None else b""
         try:
-            request = from_bytes(raw, "lease_request", self.job_limits)
+            request = from_bytes(_query_payload(query), "lease_request", self.job_limits)
         except ProtocolError as error:
             self.rejections[f"rejected_{error.reason_code}"] += 1
             log.warning("rejected a lease request: %s", error)
@@ -342,20 +399,24 @@ class TeacherService:
                 log.error("run %s: its leased workers failed %d times; giving it up", run_id, self.leases.max_releases)
                 run.fail(RuntimeError(f"its leased workers failed {self.leases.max_releases} times"))
 
-    def _commit(self, run: HostedRun, outcome: Outcome) -> None:
-        """Durable before acknowledged (log fsynced, trace and metrics written, checkpoint after an
-        update): a worker that holds its last ack knows the run directory is complete. New contexts go
-        out before the fsync: they follow from the episodes deterministically, so a teacher that dies
-        before the fsync deals the very same contexts again after its resume."""
+    def _stage(self, run: HostedRun, outcome: Outcome) -> None:
+        """Before the fsync: the log records appended, and the new contexts sent. These follow from the
+        episodes deterministically, so a teacher that dies before the fsync deals the very same contexts
+        again after its resume."""
         for record in outcome.log_records:
             run.store.episodes.append(record)
         if outcome.contexts and run.session.worker is not None:
             batch = run.session.context_batch(outcome.contexts)
             run.publisher(run.keys.contexts(run.session.worker)).put(to_bytes(batch))
-        if outcome.log_records:
-            run.store.episodes.sync()
+
+    def _commit(self, run: HostedRun, outcome: Outcome) -> None:
+        """After the run's log is fsynced: durable before acknowledged (trace and metrics written,
+        checkpoint after an update), so a worker that holds its last ack knows the run directory is
+        complete."""
         for row in outcome.evaluations:
             run.store.log_evaluation(row)
+        run.store.workers.extend([{**row, "at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+                                  for row in outcome.joins])
         run.write_rows(outcome)
         if outcome.updated:
             run.store.save_checkpoint(run.session.state_dict())
@@ -379,10 +440,21 @@ class TeacherService:
                 if not run.failed:  # a failed run's state may be half updated: its last checkpoint stands
                     run.store.save_checkpoint(run.session.state_dict())
                 run.store.close()
+                run.learner.close()
             except Exception:  # noqa: BLE001  (the log and the last checkpoint still hold the run; close the rest)
                 log.exception("run %s: closing its files failed", run.session.spec.run_id)
         for handle in self._handles:
             handle.undeclare()
+        self._syncs.shutdown()
+
+
+def _sync_error(run: HostedRun) -> Exception | None:
+    """fsync the run's episode log; the error instead of raising it (raised later, for that run alone)."""
+    try:
+        run.store.episodes.sync()
+    except Exception as error:  # noqa: BLE001  (e.g. a full disk: that run fails, the others go on)
+        return error
+    return None
 
 
 def _ack(run: HostedRun, worker: str, seqs: list[int], eval_epochs: list[int]) -> Ack:
@@ -401,12 +473,29 @@ def _write_finished(run: HostedRun, event: Finished) -> None:
     os.replace(tmp, path)
 
 
-def _reply(query: Any, offer: LeaseOffer) -> None:
+def _query_payload(query: Any) -> bytes:
+    return query.payload.to_bytes() if query.payload is not None else b""
+
+
+def _reply(query: Any, message: Message) -> None:
     try:
         with query:
-            query.reply(query.key_expr, to_bytes(offer))
+            query.reply(query.key_expr, to_bytes(message))
     except Exception:  # noqa: BLE001  a query that is already gone cannot be answered
-        log.debug("could not answer a lease request", exc_info=True)
+        log.debug("could not answer a %s query", message.kind, exc_info=True)
+
+
+def _refuse_query(kind: str, query: Any, key: str, error: ProtocolError) -> None:
+    """The answer to a query whose message was rejected: a typed Welcome refusal for a Hello, an error
+    reply naming the field for a checkpoint query (a sample needs no answer)."""
+    if kind == "hello":
+        _refuse_hello(query, key, error)
+    elif kind in ("checkpoint_put", "checkpoint_get"):
+        try:
+            with query:
+                query.reply_err(str(error)[:MAX_REASON].encode())
+        except Exception:  # noqa: BLE001  a query that is already gone cannot be answered
+            log.debug("could not answer a rejected %s", kind, exc_info=True)
 
 
 def _check_run_id(run_id: str, key_run: str) -> None:

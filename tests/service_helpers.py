@@ -63,11 +63,14 @@ SPAWNED: list[subprocess.Popen] = []  # workers started by a test; tests/conftes
 
 
 def worker_process(job: JobConfig, run_id: str, endpoint: str, tmp_path: Path,
-                   lease_ms: int = 2000) -> subprocess.Popen:
+                   lease_ms: int = 2000, worker_id: str | None = None, out: Path | None = None) -> subprocess.Popen:
+    """`cpdrl worker --run` (its id and out directory the defaults unless given: another host's worker
+    has its own of both)."""
     log = open(tmp_path / f"worker-{run_id}.log", "a")
+    named = ["--worker-id", worker_id] if worker_id else []
     process = subprocess.Popen(
         cpdrl_command("-v", "worker", "--run", run_id, "--preset", job.preset, "--namespace", job.namespace,
-                      "--connect", endpoint, "--out", job.out, "--lease-ms", str(lease_ms)),
+                      "--connect", endpoint, "--out", str(out or job.out), "--lease-ms", str(lease_ms), *named),
         stdout=log, stderr=subprocess.STDOUT,
     )
     SPAWNED.append(process)

@@ -13,7 +13,7 @@ def test_eval_of_a_saved_student_is_reproducible(tmp_path):
                    overrides={"eval_episodes": 3})
     _, _, student = run_in_process(spec.resolved_preset(), spec.method, spec.seed, spec.epochs)
     (tmp_path / "student").mkdir()
-    student.model.save(tmp_path / "student" / "model.zip")
+    (tmp_path / "student" / "learner.pt").write_bytes(student.learner_state())
     (tmp_path / "config.json").write_text(json.dumps({"config": spec.to_config()}))
     _, first = evaluate_run(tmp_path, episodes=6, seed=4)
     _, again = evaluate_run(tmp_path, episodes=6, seed=4)

@@ -11,6 +11,7 @@ import student_worker.client as client
 import student_worker.envs  # noqa: F401  (registers the environments)
 from protocol.keys import RunKeys
 from student_worker.client import TeacherContexts, preset_of
+from student_worker.connection import TeacherConnection
 from student_worker.session import WorkerRefused
 from tests.service_helpers import client_session, free_endpoint, read_log_records, teacher_process, tiny_job
 
@@ -91,3 +92,28 @@ def test_episodes_and_an_evaluation_reach_the_run_directory(tmp_path):
     assert len(evaluations) == 2 and evaluations[1].startswith(f"0,{env.total_steps},")
     assert result.discounted_returns.shape == (job.evaluation["eval_episodes"],)
     assert list((tmp_path / "client" / run_id / "student").glob("spool-*/*.episode")) == []
+
+
+def test_any_learner_keeps_its_checkpoint_at_the_teacher_for_another_host(tmp_path):
+    """A client's own checkpoint bytes (here 1.2 MB: three pieces) stored at the teacher, read back whole by
+    the client of another host that takes the run up; the stale first client can no longer replace it."""
+    job = tiny_job(tmp_path, methods=["currot"])
+    run_id = job.runs()[0].run_id
+    endpoint = free_endpoint()
+    data = np.random.default_rng(0).bytes(1_200_000)
+    with teacher_process(job, endpoint, tmp_path):
+        with TeacherContexts(gym.make("cpdrl/PointMass-v0"), run_id=run_id, connect=endpoint, namespace=job.namespace,
+                             out=tmp_path / "host-a", worker_id="host-a") as first:
+            assert first.load_learner() is None
+            assert first.save_learner(3, data)
+        with TeacherContexts(gym.make("cpdrl/PointMass-v0"), run_id=run_id, connect=endpoint, namespace=job.namespace,
+                             out=tmp_path / "host-b", worker_id="host-b") as second:
+            assert second.load_learner() == (3, data)
+            assert second.load_learner(newer_than=3) is None
+            with client_session(endpoint) as session:  # host-a's learner, back after the run moved on
+                stale = TeacherConnection(session, job.namespace, run_id, "point_mass", tmp_path / "stale",
+                                          worker_id="host-a")
+                stale.session.joined = True  # as if it had never noticed the run move
+                assert stale.send_checkpoint(4, b"stale") is False
+                stale.close()
+            assert second.load_learner() == (3, data)

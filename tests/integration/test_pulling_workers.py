@@ -28,9 +28,11 @@ from tests.service_helpers import (
     client_session,
     cpdrl_command,
     free_endpoint,
+    read_log_records,
     stop,
     teacher_process,
     tiny_job,
+    wait_until,
 )
 
 pytestmark = pytest.mark.slow
@@ -40,14 +42,15 @@ LIMITS = limits_for(POINT_MASS)
 LEASE_MS = 2000
 
 
-def two_runs(tmp_path: Path, namespace: str) -> tuple[Path, JobConfig]:
-    """A job file of two tiny CURROT runs (2 epochs of 1024 steps, tests/service_helpers.TINY otherwise;
-    an update every 5 episodes: several per run), as `cpdrl sweep` takes it, and the job it is."""
+def two_runs(tmp_path: Path, namespace: str, seeds: tuple[int, ...] = (1, 2),
+             epochs: int = 2) -> tuple[Path, JobConfig]:
+    """A job file of tiny CURROT runs (by default two of 2 epochs of 1024 steps, tests/service_helpers.TINY
+    otherwise; an update every 5 episodes: several per run), as `cpdrl sweep` takes it, and the job it is."""
     config = tmp_path / "job.toml"
     config.write_text(f"""preset = "point_mass"
 methods = ["currot"]
-seeds = [1, 2]
-epochs = 2
+seeds = {list(seeds)}
+epochs = {epochs}
 namespace = "{namespace}"
 out = "{tmp_path / 'runs'}"
 [curriculum.currot]
@@ -61,7 +64,7 @@ eval_every = 1
 eval_episodes = 5
 """)
     job = load_job(config)
-    assert job.runs() == tiny_job(tmp_path, methods=["currot"], seeds=[1, 2], epochs=2, namespace=namespace,
+    assert job.runs() == tiny_job(tmp_path, methods=["currot"], seeds=list(seeds), epochs=epochs, namespace=namespace,
                                   curriculum={"currot": {"n_update": 5}}).runs()
     return config, job
 
@@ -250,5 +253,59 @@ def test_the_slurm_script_runs_pulling_workers_on_two_hosts(lab, tmp_path):
     for spec in job.runs():
         assert (results / spec.run_id / "record.json").exists()
         host = next(h for h in tasks if spec.run_id in leased(tmp_path / f"{h}.log"))
-        assert (tmp_path / host / spec.run_id / "student" / "model.zip").exists()  # on the worker's side
+        assert (tmp_path / host / spec.run_id / "student" / "learner.pt").exists()  # on the worker's side
         assert not (tmp_path / "runs" / spec.run_id / "student").exists()  # the teacher's side has no learner
+
+
+def stored_epoch(run_dir: Path) -> int:
+    """The epoch of the teacher's copy of the run's learner checkpoint, -1 before the first."""
+    meta = run_dir / "learner" / "checkpoint.json"
+    return json.loads(meta.read_text())["epoch"] if meta.exists() else -1
+
+
+def test_a_sweep_goes_on_when_a_worker_host_is_lost(lab, tmp_path):
+    """Four runs served by pulling workers on two worker hosts. Once a run leased to worker1 has its epoch-1
+    learner checkpoint at the teacher, worker1 is cut off and every process on it killed (SIGKILL). Every
+    run finishes on worker2; each record is complete; no episode is applied twice; the run that moved went
+    on from the teacher's copy of its learner, and its trace has no gap."""
+    config, job = two_runs(tmp_path, f"lost{os.getpid()}", seeds=(1, 2, 3, 4), epochs=3)
+    endpoint = f"tcp/{lab.address('teacher')}:7447"
+    results = tmp_path / "results"
+    sweep = sweep_process(config, endpoint, results, tmp_path, lab)
+    pullers = {
+        host: lab.popen(host, cpdrl_command(
+            "-v", "worker", "--connect", endpoint, "--namespace", job.namespace, "--out", str(tmp_path / host),
+            "--zenoh-config", str(REPO / "deploy/zenoh/worker.json5"), "--lease-ms", str(LEASE_MS),
+            "--worker-id", host), cwd=REPO, stdout=open(tmp_path / f"{host}.log", "w"), stderr=subprocess.STDOUT)
+        for host in ("worker1", "worker2")
+    }
+    run_dir = {spec.run_id: Path(job.out) / spec.run_id for spec in job.runs()}
+
+    def training_on_worker1() -> str | None:
+        return next((run for run in leased(tmp_path / "worker1.log")
+                     if stored_epoch(run_dir[run]) >= 1 and not (run_dir[run] / FINISHED_FILE).exists()), None)
+
+    try:
+        wait_until(lambda: training_on_worker1() is not None, timeout=180, what="a run checkpointed on worker1")
+        lost = training_on_worker1()
+        lab.cut("worker1")
+        lab.kill("worker1")
+        moved_at = stored_epoch(run_dir[lost])
+        wait_ok(pullers["worker2"], tmp_path / "worker2.log", timeout=240)
+        wait_ok(sweep, tmp_path / "sweep.log", timeout=60)
+    finally:
+        for process in [*pullers.values(), sweep]:
+            stop(process)
+    log2 = (tmp_path / "worker2.log").read_text()
+    assert lost in leased(tmp_path / "worker2.log")
+    assert (f"resumed the learner at epoch {moved_at} from the teacher's copy (taken by worker1-{lost})" in log2)
+    for spec in job.runs():
+        record = json.loads((results / spec.run_id / "record.json").read_text())
+        assert record["moves"] == (spec.run_id == lost)
+        with open(run_dir[spec.run_id] / "evaluations.csv", newline="") as f:
+            assert [int(row["epoch"]) for row in csv.DictReader(f)] == [0, 1, 2]
+        records = read_log_records(run_dir[spec.run_id])
+        assert len({r.context_id for r in records}) == len(records)  # no episode applied twice
+        assert len({(r.worker_id, r.seq) for r in records}) == len(records)
+        with open(run_dir[spec.run_id] / "trace.csv", newline="") as f:
+            assert [int(row["episode"]) for row in csv.DictReader(f)] == list(range(len(records)))  # no gap

@@ -49,7 +49,7 @@ def test_two_workers_each_apply_every_episode_once(tmp_path):
         assert (run_dir / "checkpoints" / "teacher.pt").exists()
         particles = (run_dir / "particles.csv").read_text().splitlines()
         assert particles[0].startswith("update,episodes,gate_pos,gate_width") and len(particles) - 1 == 100
-        assert (run_dir / "student" / "model.zip").exists()
+        assert (run_dir / "student" / "learner.pt").exists()
 
 
 def test_known_answer_every_context_comes_back_once_to_its_own_run(tmp_path):

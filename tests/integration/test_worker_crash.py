@@ -1,6 +1,9 @@
 """Workers killed at random moments and a teacher frozen past its lease: nothing is lost or applied twice."""
+import csv
+import gzip
 import json
 import random
+import re
 import signal
 import time
 
@@ -64,6 +67,57 @@ def test_a_worker_killed_ten_times_loses_nothing(tmp_path):
     records = check_exactly_once(run_dir)
     assert len(records) > targets[-1]
     assert "resumed the learner" in worker_log.read_text()
+
+
+def stored_epoch(run_dir) -> int:
+    """The epoch of the teacher's copy of the run's learner checkpoint, -1 before the first."""
+    meta = run_dir / "learner" / "checkpoint.json"
+    return json.loads(meta.read_text())["epoch"] if meta.exists() else -1
+
+
+def test_a_run_moves_to_another_hosts_worker_and_resumes_its_learner_there(tmp_path):
+    """Its worker killed for good once the teacher holds its epoch-2 learner checkpoint, the run is taken up
+    by a worker of another id and out directory (another host's, which has no checkpoint of the run): it
+    resumes the learner from the teacher's copy instead of from scratch, and the run finishes with every
+    epoch evaluated once, every episode applied once and in order, and one move in its record."""
+    from cpdrl.records import export_record
+
+    job = tiny_job(tmp_path, methods=["currot"], epochs=4, curriculum={"currot": {"n_update": 10}})
+    spec = job.runs()[0]
+    run_dir = tmp_path / "runs" / spec.run_id
+    endpoint = free_endpoint()
+    with teacher_process(job, endpoint, tmp_path) as teacher:
+        first = worker_process(job, spec.run_id, endpoint, tmp_path, worker_id="host-a", out=tmp_path / "host-a")
+        wait_until(lambda: stored_epoch(run_dir) >= 2 or first.poll() is not None, timeout=180,
+                   what="the teacher's copy of the epoch-2 learner")
+        assert first.poll() is None, "the run ended before its worker was killed"
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+        moved_at = stored_epoch(run_dir)
+        second = worker_process(job, spec.run_id, endpoint, tmp_path, worker_id="host-b", out=tmp_path / "host-b")
+        log = tmp_path / f"worker-{spec.run_id}.log"
+        assert second.wait(timeout=300) == 0, log.read_text()[-3000:]
+        assert teacher.poll() is None
+    assert (tmp_path / "host-b" / spec.run_id / "student" / "state.json").exists()  # its own checkpoint since
+    assert f"resumed the learner at epoch {moved_at} from the teacher's copy (taken by host-a)" in log.read_text()
+    records = read_log_records(run_dir)
+    assert len({r.context_id for r in records}) == len(records)  # no episode applied twice
+    for worker in ("host-a", "host-b"):
+        seqs = [r.seq for r in records if r.worker_id == worker]
+        assert seqs == list(range(len(seqs))) and seqs  # each worker's episodes in order, none lost
+    # host-b trained only the epochs after the checkpoint: at most their steps (a fresh learner needs all 4)
+    assert sum(len(r.rewards) for r in records if r.worker_id == "host-b") <= (4 - moved_at) * 1024
+    with open(run_dir / "evaluations.csv", newline="") as f:
+        assert [int(row["epoch"]) for row in csv.DictReader(f)] == [0, 1, 2, 3]
+    with open(run_dir / "workers.csv", newline="") as f:
+        assert [(row["worker_id"], row["moved"]) for row in csv.DictReader(f)] == [("host-a", "False"),
+                                                                                   ("host-b", "True")]
+    record = export_record(run_dir, tmp_path / "results", wall_time_s=1.0)
+    assert json.loads((record / "record.json").read_text())["moves"] == 1
+    with gzip.open(record / "trace.csv.gz", "rt") as f:
+        episodes = [int(row["episode"]) for row in csv.DictReader(f)]
+    assert episodes == list(range(len(records)))  # the trace has no gap where the run moved
+    assert re.search(r"learner checkpoint of epoch \d+ stored", (tmp_path / "teacher.log").read_text())
 
 
 def test_a_teacher_frozen_past_its_lease_loses_nothing(tmp_path):

@@ -9,6 +9,8 @@ from protocol import codec
 from protocol.codec import ProtocolError, decode, encode
 from protocol.episode import Episode
 from protocol.messages import (
+    CHECKPOINT_CHUNK_BYTES,
+    CHECKPOINT_REFUSALS,
     KINDS,
     LEASE_ENDINGS,
     LEASE_REFUSALS,
@@ -20,6 +22,9 @@ from protocol.messages import (
     RETRYABLE_REFUSALS,
     SMALL_MESSAGE_BYTES,
     Ack,
+    CheckpointAck,
+    CheckpointChunk,
+    CheckpointRequest,
     ContextBatch,
     EpisodeMessage,
     EvaluationMessage,
@@ -78,10 +83,18 @@ def samples() -> list:
         LeaseOffer(refusal="", reason="", run_id="run-1", preset="point_mass", lease_id="a1b2c3d4-1",
                    expires_in_ms=60000),
         LeaseOffer.refused("nothing_waiting", "every run left is leased"),
+        *CheckpointChunk.pieces("run-1", "w_1", 5, CHECKPOINT, "ab" * 32),
+        CheckpointChunk("run-1", "w_2", 0, 0, 0, 0, "0" * 64, b""),
+        CheckpointAck("run-1", 5, 1, "", ""),
+        CheckpointAck("run-1", 5, 0, "stale", "epoch 5 is older than the stored checkpoint's 10"),
+        CheckpointRequest("run-1", "w_2", 1),
         Status(run_id="run-1", epoch=1, env_steps=4096, episodes_applied=80, updates=2, w2_to_target=3.2,
                threshold_reached=False, particles=POINT_MASS.sample_initial(100, np.random.default_rng(1)),
                last_eval_return=math.nan),
     ]
+
+
+CHECKPOINT = bytes(range(256)) * (CHECKPOINT_CHUNK_BYTES // 256) + b"tail"  # two pieces, the last of 4 bytes
 
 
 def assert_same(a, b) -> None:
@@ -526,3 +539,53 @@ def test_a_hello_whose_lease_ran_out_is_refused_finally():
 def test_lease_messages_are_small_kinds():
     assert LIMITS.for_kind("lease_request") == LIMITS.for_kind("lease_offer") == SMALL_MESSAGE_BYTES
     reject(to_bytes(OFFER), "lease_request", "lease_request.kind", "wrong_kind")
+
+
+# --- learner checkpoints (version 5) ---------------------------------------------------------------
+
+FIRST, LAST = CheckpointChunk.pieces("run-1", "w_1", 5, CHECKPOINT, "ab" * 32)
+
+
+def test_a_checkpoint_is_cut_into_full_pieces_and_a_last_one():
+    assert (FIRST.count, FIRST.total_bytes, len(FIRST.data), LAST.index, LAST.data) == (
+        2, len(CHECKPOINT), CHECKPOINT_CHUNK_BYTES, 1, b"tail")
+    assert FIRST.data + LAST.data == CHECKPOINT
+    assert LIMITS.for_kind("checkpoint_chunk") > len(to_bytes(FIRST)) > CHECKPOINT_CHUNK_BYTES
+
+
+@pytest.mark.parametrize("field, value, code", [
+    ("run_id", "a/b", "bad_name"),
+    ("worker_id", "*", "bad_name"),
+    ("epoch", -1, "bad_field"),
+    ("sha256", "AB" * 32, "bad_field"),
+    ("sha256", "ab" * 31, "bad_field"),
+    ("data", "text", "bad_field"),
+    ("data", np.zeros(4, dtype=np.float32), "bad_field"),
+    ("version", PROTOCOL_VERSION - 1, "bad_version"),
+])
+def test_checkpoint_chunk_fields(field, value, code):
+    reject(wire(LAST, **{field: value}), "checkpoint_chunk", f"checkpoint_chunk.{field}", code)
+
+
+def test_a_piece_must_fit_its_place_in_the_whole():
+    reject(wire(LAST, index=2), "checkpoint_chunk", "checkpoint_chunk.index", "bad_field")
+    reject(wire(LAST, count=3), "checkpoint_chunk", "checkpoint_chunk.count", "bad_field")
+    reject(wire(LAST, data=b"tai"), "checkpoint_chunk", "checkpoint_chunk.data", "bad_field")
+    reject(wire(FIRST, data=FIRST.data[:-1]), "checkpoint_chunk", "checkpoint_chunk.data", "bad_field")
+    reject(wire(LAST, total_bytes=0), "checkpoint_chunk", "checkpoint_chunk.total_bytes", "bad_field")
+    reject(wire(LAST, total_bytes=2**40), "checkpoint_chunk", "checkpoint_chunk.total_bytes", "bad_field")
+    none = CheckpointChunk("run-1", "w_2", 0, 0, 0, 0, "0" * 64, b"")
+    reject(wire(none, data=b"x"), "checkpoint_chunk", "checkpoint_chunk.count", "bad_field")
+    reject(wire(none, index=1), "checkpoint_chunk", "checkpoint_chunk.count", "bad_field")
+    too_long = encode({**decode(to_bytes(FIRST), 1 << 21), "data": FIRST.data + b"x"})
+    reject(too_long, "checkpoint_chunk", "checkpoint_chunk.data", "bad_field")
+
+
+def test_checkpoint_acks_and_requests():
+    ack = samples()[-3]
+    assert not from_bytes(to_bytes(ack), "checkpoint_ack", LIMITS).accepted
+    assert "stale" in CHECKPOINT_REFUSALS
+    reject(wire(ack, refusal="maybe"), "checkpoint_ack", "checkpoint_ack.refusal", "bad_field")
+    reject(wire(CheckpointRequest("run-1", "w_2", 0), index=-1), "checkpoint_request", "checkpoint_request.index",
+           "bad_field")
+    assert LIMITS.for_kind("checkpoint_ack") == LIMITS.for_kind("checkpoint_request") == SMALL_MESSAGE_BYTES

@@ -23,8 +23,7 @@ def test_training_and_restoring_create_no_sb3_folders(tmp_path, monkeypatch):
     student = Student(TINY, 0, recording(lambda: TINY.context_space.uniform(1, rng)[0], None, TINY.gamma),
                       total_epochs=2)
     student.train(1)
-    student.model.save(tmp_path / "model.zip")
-    student.restore(tmp_path / "model.zip", epoch=1)
+    student.restore(student.learner_state())
     student.train(2)
     assert student.model.num_timesteps == 256
     assert [p.name for p in scratch.iterdir() if p.name.startswith("SB3-")] == []
