@@ -10,10 +10,12 @@ from pathlib import Path
 
 # Only what `--help` needs (no torch, POT or SB3: they take seconds to load); the commands import the rest.
 from cpdrl.config import JobConfig, load_job
-from protocol.keys import DEFAULT_NAMESPACE
+from protocol.keys import DEFAULT_NAMESPACE, teacher_id
 from protocol.messages import Limits, Status, from_bytes, limits_for
 from protocol.presets import PRESETS, get_preset
 from protocol.zenoh_config import DEFAULT_ENDPOINT
+
+MAX_TEACHERS = 64
 
 PROBE_PRESETS = ("point_mass", "stump_tracks_trivial")  # cpdrl/probe.py's PRESETS (here: --help loads no torch)
 PROBE_OUT = "results/probe"
@@ -50,7 +52,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from cpdrl.plots import plot_job
 
     job = _job(args)
-    code = Launcher(job, lease_ms=args.lease_ms, resume=args.resume).run()
+    code = Launcher(job, lease_ms=args.lease_ms, resume=args.resume, teachers=_teachers(args)).run()
     if code == 0:
         for figure in plot_job(Path(job.out)):
             print(f"cpdrl: wrote {figure}")
@@ -63,7 +65,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     job = _job(args)
     results = Path(args.results or f"results/{job.preset}")
-    return Launcher(job, lease_ms=args.lease_ms, results=results, resume=args.resume, listen=args.listen).run()
+    return Launcher(job, lease_ms=args.lease_ms, results=results, resume=args.resume, listen=args.listen,
+                    teachers=_teachers(args)).run()
+
+
+def _teachers(args: argparse.Namespace) -> int:
+    if not 1 <= args.teachers <= MAX_TEACHERS:
+        raise SystemExit(f"--teachers {args.teachers}: give 1 to {MAX_TEACHERS}")
+    return args.teachers
 
 
 def cmd_teacher(args: argparse.Namespace) -> int:
@@ -78,12 +87,18 @@ def cmd_teacher(args: argparse.Namespace) -> int:
         job = JobConfig.from_dict(json.loads(Path(args.job_json).read_text()))
     else:
         job = _job(args)
-    specs = [spec for spec in job.runs() if not args.only or spec.run_id in args.only]
+    if not 1 <= args.teachers <= MAX_TEACHERS or not 0 <= args.teacher_index < args.teachers:
+        raise SystemExit(f"--teachers {args.teachers} --teacher-index {args.teacher_index}: give 1 to {MAX_TEACHERS} "
+                         "teachers and an index from 0 to one less than their number")
     unknown = set(args.only or []) - {spec.run_id for spec in job.runs()}
     if unknown:
         raise SystemExit(f"--only: no such run in the job: {sorted(unknown)}")
+    owned = {spec.run_id for spec in job.runs() if job.owner(spec.run_id, args.teachers) == args.teacher_index}
+    specs = [spec for spec in job.runs() if spec.run_id in owned and (not args.only or spec.run_id in args.only)]
     serve_teacher(
-        job, specs, args.listen or [], args.connect, args.zenoh_config, lease_ms=args.lease_ms, resume=bool(args.resume)
+        job, specs, args.listen or [], args.connect, args.zenoh_config, lease_ms=args.lease_ms,
+        resume=bool(args.resume), teacher_id=teacher_id(args.teacher_index),
+        foreign={spec.run_id for spec in job.runs()} - owned,
     )
     return 0
 
@@ -228,13 +243,20 @@ def parser() -> argparse.ArgumentParser:
         p.add_argument("--out", help="directory of the run directories")
         p.add_argument("--lease-ms", type=int, help="Zenoh link lease (how fast a frozen peer is declared gone)")
 
+    def teachers_option(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--teachers", type=int, default=1,
+                       help="teacher processes sharing the job, each owning every N-th run, behind a Zenoh router "
+                            "on the endpoint (default 1: one teacher, no router)")
+
     run = sub.add_parser("run", help="teacher + workers on this machine")
     job_options(run)
+    teachers_option(run)
     run.add_argument("--resume", action="store_true", help="continue an interrupted job in its out directory")
     run.set_defaults(func=cmd_run)
 
     sweep = sub.add_parser("sweep", help="many runs, each recorded in a results folder as it finishes")
     job_options(sweep)
+    teachers_option(sweep)
     sweep.add_argument("--results", help="where run records go (default results/<preset>)")
     sweep.add_argument("--resume", action="store_true", help="continue interrupted runs instead of restarting them")
     sweep.add_argument("--listen", action="append",
@@ -248,6 +270,9 @@ def parser() -> argparse.ArgumentParser:
     teacher.add_argument("--connect", action="append", help="a router to connect to (with a client config)")
     teacher.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/zenoh/); multicast stays off")
     teacher.add_argument("--only", action="append", help="host only this run of the job (repeatable)")
+    teacher.add_argument("--teachers", type=int, default=1,
+                         help="the job's teachers: each owns the runs whose place in the job is its index modulo N")
+    teacher.add_argument("--teacher-index", type=int, default=0, help="this teacher's index, 0 to N-1")
     teacher.add_argument("--resume", metavar="OUT_DIR",
                          help="continue every run of the job in OUT_DIR from its checkpoint and episode log")
     teacher.add_argument("--job-json", help=argparse.SUPPRESS)

@@ -85,6 +85,11 @@ class JobConfig:
             for method in self.methods
         ]
 
+    def owner(self, run_id: str, teachers: int) -> int:
+        """Which of `teachers` teachers owns a run: its place in the job's run order, modulo their number
+        (fixed by the job, so a resumed teacher finds the same runs its own)."""
+        return [spec.run_id for spec in self.runs()].index(run_id) % teachers
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 

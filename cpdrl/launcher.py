@@ -6,6 +6,10 @@ dies is started again for its run. Progress comes from the teacher's status mess
 With `listen` (`cpdrl sweep --listen ENDPOINT`) only the teacher starts, listening there, and pulling
 workers of any host (`cpdrl worker --connect ENDPOINT`) lease the runs; a run is done when the teacher
 writes its FINISHED_FILE (its pulling worker reported it finished) or stops it (failed).
+
+With `teachers` N > 1, a Zenoh router (`cpdrl router`) listens on the endpoint instead, and N teacher
+processes connect to it, teacher k owning the runs whose place in the job is k modulo N (JobConfig.owner);
+workers, pullers and this launcher connect to the router and need not know which teacher owns a run.
 """
 from __future__ import annotations
 
@@ -48,7 +52,7 @@ def _cpdrl(*args: str) -> list[str]:
 class Launcher:
     def __init__(
         self, job: JobConfig, lease_ms: int | None = None, results: Path | None = None, resume: bool = False,
-        listen: list[str] | None = None,
+        listen: list[str] | None = None, teachers: int = 1,
     ) -> None:
         """With `results`, each finished run's record goes there, and runs already recorded are skipped.
         With `resume`, the teacher continues every started run from its checkpoint and episode log, and
@@ -71,10 +75,13 @@ class Launcher:
         self.lease_ms = lease_ms
         self.restarts: Counter[str] = Counter()
         self.status: dict[str, Status] = {}
-        self.teacher: subprocess.Popen | None = None
+        self.teacher_count = teachers
+        self.teachers: list[subprocess.Popen] = []
+        self.router: subprocess.Popen | None = None
         self.workers: dict[str, subprocess.Popen] = {}
 
-    def teacher_command(self) -> list[str]:
+    def teacher_command(self, index: int = 0) -> list[str]:
+        """Teacher `index` of the job's; with several, a client of the router (its runs: every N-th)."""
         self.out.mkdir(parents=True, exist_ok=True)
         job_file = self.out / "job.json"
         if self.resume and job_file.exists():
@@ -85,14 +92,34 @@ class Launcher:
         else:
             job_file.write_text(json.dumps(self.job.to_dict(), indent=2, sort_keys=True))
             command = ["teacher", "--job-json", str(job_file)]
-        command += [arg for endpoint in self.listen or [self.endpoint] for arg in ("--listen", endpoint)]
-        command += [arg for run_id in self.specs for arg in ("--only", run_id)]
+        if self.teacher_count == 1:
+            command += [arg for endpoint in self.listen or [self.endpoint] for arg in ("--listen", endpoint)]
+        else:
+            command += ["--connect", self.local_endpoint, "--teachers", str(self.teacher_count),
+                        "--teacher-index", str(index)]
+        command += [arg for run_id in self.owned(index) for arg in ("--only", run_id)]
         return _cpdrl(*command, *(["--lease-ms", str(self.lease_ms)] if self.lease_ms else []))
+
+    @property
+    def local_endpoint(self) -> str:
+        """Where processes on this machine reach the teacher (or the router)."""
+        return self.endpoint.replace("0.0.0.0", "127.0.0.1")
+
+    def owned(self, index: int) -> list[str]:
+        """The runs of this launch that teacher `index` owns."""
+        return [run_id for run_id in self.specs if self.job.owner(run_id, self.teacher_count) == index]
+
+    def start_teachers(self) -> None:
+        """The router first (with several teachers), then each teacher that owns a run of this launch."""
+        if self.teacher_count > 1:
+            listen = [arg for endpoint in self.listen or [self.endpoint] for arg in ("--listen", endpoint)]
+            self.router = subprocess.Popen(_cpdrl("router", *listen))
+        self.teachers = [subprocess.Popen(self.teacher_command(k)) for k in range(self.teacher_count) if self.owned(k)]
 
     def worker_command(self, spec: RunSpec) -> list[str]:
         command = [
             "worker", "--run", spec.run_id, "--preset", spec.preset, "--namespace", self.job.namespace,
-            "--connect", self.endpoint.replace("0.0.0.0", "127.0.0.1"), "--out", str(self.out),
+            "--connect", self.local_endpoint, "--out", str(self.out),
         ]
         return _cpdrl(*command, *(["--lease-ms", str(self.lease_ms)] if self.lease_ms else []))
 
@@ -103,28 +130,32 @@ class Launcher:
         if not self.specs:
             return 0
         pending = deque() if self.listen else deque(self.specs)  # listen: pulling workers lease them
-        self.teacher = subprocess.Popen(self.teacher_command())
+        self.start_teachers()
         statuses: queue.Queue[bytes] = queue.Queue()
-        session = open_session(build_config("worker", connect=[self.endpoint.replace("0.0.0.0", "127.0.0.1")]))
+        session = open_session(build_config("worker", connect=[self.local_endpoint]))
         subscriber = session.declare_subscriber(
             NamespaceKeys(self.job.namespace).status, lambda s: statuses.put(s.payload.to_bytes())
         )
         limits = limits_for(get_preset(self.job.preset))
         next_progress = time.monotonic() + PROGRESS_EVERY_S
+        teacher = "teacher" if self.teacher_count == 1 else f"{self.teacher_count} teachers behind a router"
         if self.listen:
-            print(f"cpdrl: teacher on {', '.join(self.listen)}, {len(self.specs)} runs for pulling workers "
+            print(f"cpdrl: {teacher} on {', '.join(self.listen)}, {len(self.specs)} runs for pulling workers "
                   f"(cpdrl worker --connect {self.endpoint} --namespace {self.job.namespace}), out {self.out}")
         else:
-            print(f"cpdrl: teacher on {self.endpoint}, {len(self.specs)} runs, {self.job.workers} side by side, "
+            print(f"cpdrl: {teacher} on {self.endpoint}, {len(self.specs)} runs, {self.job.workers} side by side, "
                   f"out {self.out}")
         interrupted = threading.Event()  # set by Ctrl-C / SIGTERM; checked before anything else
         previous = {sig: signal.signal(sig, lambda *_: interrupted.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
             while (pending or self.workers or (self.listen and self.unsettled())) and not interrupted.is_set():
-                if self.teacher.poll() is not None:
+                exited = next((p for p in [*self.teachers, self.router] if p is not None and p.poll() is not None),
+                              None)
+                if exited is not None:
                     if interrupted.wait(0.5):  # the teacher got the same Ctrl-C first
                         break
-                    print(f"cpdrl: the teacher exited with code {self.teacher.returncode}; stopping", file=sys.stderr)
+                    what = "the router" if exited is self.router else "a teacher"
+                    print(f"cpdrl: {what} exited with code {exited.returncode}; stopping", file=sys.stderr)
                     return 1
                 while pending and len(self.workers) < self.job.workers:
                     run_id = pending.popleft()
@@ -240,9 +271,14 @@ class Launcher:
             process.terminate()
         for process in self.workers.values():
             _wait(process)
-        if self.teacher is not None and self.teacher.poll() is None:
-            self.teacher.send_signal(signal.SIGTERM)
-            _wait(self.teacher)
+        for process in self.teachers:
+            if process.poll() is None:
+                process.send_signal(signal.SIGTERM)
+        for process in self.teachers:
+            _wait(process)
+        if self.router is not None and self.router.poll() is None:
+            self.router.send_signal(signal.SIGTERM)
+            _wait(self.router)
 
 
 def _wait(process: subprocess.Popen, timeout: float = 20.0) -> None:

@@ -3,14 +3,15 @@ a pulling worker that asks the teacher for runs and trains each in a child worke
 from __future__ import annotations
 
 import json
-import logging
 import signal
 import sys
 import threading
+from collections.abc import Collection
 from pathlib import Path
 
 from cpdrl.config import JobConfig
 from cpdrl.threads import one_compute_thread
+from protocol.keys import DEFAULT_TEACHER
 from protocol.runspec import RunSpec
 from protocol.zenoh_config import build_config, open_session
 
@@ -25,24 +26,31 @@ def _stop_on_signals() -> threading.Event:
 def serve_teacher(
     job: JobConfig, specs: list[RunSpec], listen: list[str], connect: list[str] | None = None,
     config_file: str | None = None, lease_ms: int | None = None, resume: bool = False,
+    teacher_id: str = DEFAULT_TEACHER, foreign: Collection[str] = (),
 ) -> None:
     """Run until SIGINT/SIGTERM; every run's state is checkpointed on the way out. With `resume`, each
-    run continues from its checkpoint and episode log in the job's out directory."""
+    run continues from its checkpoint and episode log in the job's out directory. `teacher_id` and
+    `foreign`: this teacher among the job's several (the runs the others own). A teacher given a router to
+    connect to and nothing to listen on is a client of that router (several teachers behind one)."""
     from teacher_service.service import TeacherService
 
     one_compute_thread()
-    config = build_config(
-        "teacher", listen=listen or job.network.listen, connect=connect or job.network.connect,
-        config_file=config_file or job.network.config_file or None, lease_ms=lease_ms,
-    )
+    routed = bool(connect) and not listen and not config_file  # the command line says so, not the job
+    if not routed:
+        listen, connect = listen or job.network.listen, connect or job.network.connect
+        config_file = config_file or job.network.config_file or None
+    role = "routed_teacher" if routed else "teacher"
+    config = build_config(role, listen=listen, connect=connect, config_file=config_file, lease_ms=lease_ms)
     session = open_session(config)
     stop = _stop_on_signals()
     out = Path(job.out)
     out.mkdir(parents=True, exist_ok=True)
     if not resume:
         (out / "job.json").write_text(json.dumps(job.to_dict(), indent=2, sort_keys=True))
-    service = TeacherService(specs, job.namespace, out, session, resume=resume)
-    logging.getLogger("cpdrl.teacher").info("teacher serving %d runs on %s", len(specs), listen or job.network.listen)
+    service = TeacherService(specs, job.namespace, out, session, resume=resume, teacher_id=teacher_id,
+                             foreign=foreign)
+    print(f"cpdrl: teacher serving {len(specs)} runs on {', '.join(listen or connect)} "
+          f"(teacher {teacher_id}: {' '.join(spec.run_id for spec in specs)})", flush=True)
     try:
         service.serve(stop)
     finally:

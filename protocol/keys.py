@@ -1,5 +1,5 @@
-"""Zenoh key expressions of the service: `cpdrl/<namespace>/<run_id>/<channel>`, and the job's one
-`cpdrl/<namespace>/lease` key where pulling workers ask for work.
+"""Zenoh key expressions of the service: `cpdrl/<namespace>/<run_id>/<channel>`, and each teacher's
+`cpdrl/<namespace>/lease/<teacher_id>` key where pulling workers ask it for work.
 
 Names that go into keys are restricted to [A-Za-z0-9_.-] (at most 64 characters), so that no name can
 carry a Zenoh wildcard (`*`, `**`, `$*`), a separator, or path tricks into a key or a run directory.
@@ -13,6 +13,7 @@ from protocol.codec import ProtocolError
 
 ROOT = "cpdrl"
 DEFAULT_NAMESPACE = "default"
+DEFAULT_TEACHER = "t0"  # a job's teachers are t0 ... t<N-1> (`cpdrl teacher --teachers N --teacher-index K`)
 MAX_NAME_LEN = 64
 _NAME = re.compile(r"[A-Za-z0-9_.\-]{1,64}")
 _RESERVED = {".", ".."}
@@ -27,6 +28,20 @@ def check_name(value: object, what: str) -> str:
         raise ProtocolError(
             what, f"{shown!r} is not a name: use 1-{MAX_NAME_LEN} characters of [A-Za-z0-9_.-]", "bad_name"
         )
+    return value
+
+
+_TEACHER = re.compile(r"t[0-9]{1,6}")
+
+
+def teacher_id(index: int) -> str:
+    return f"t{int(index)}"
+
+
+def check_teacher_id(value: object) -> str:
+    """`value` if it is a teacher id (`t<k>`), else ProtocolError("teacher_id", ..., "bad_name")."""
+    if not isinstance(value, str) or not _TEACHER.fullmatch(value):
+        raise ProtocolError("teacher_id", f"{str(value)[:80]!r} is not a teacher id like 't0'", "bad_name")
     return value
 
 
@@ -135,12 +150,16 @@ class NamespaceKeys:
     def checkpoint_get(self) -> str:
         return f"{self.prefix}/*/checkpoint/get"
 
+    def lease(self, teacher_id: str = DEFAULT_TEACHER) -> str:
+        """A teacher's lease key: its queryable, where a pulling worker asks it for the next waiting run
+        of the runs it owns, and its liveliness token, by which pullers find the job's teachers. A
+        teacher id is `t<k>`, never a channel name, so no run key or run wildcard meets it."""
+        return f"{self.prefix}/lease/{check_teacher_id(teacher_id)}"
+
     @property
-    def lease(self) -> str:
-        """The job's one lease key (a queryable of the teacher): a pulling worker asks it for the next
-        waiting run. One level above the run keys, so no run wildcard matches it and no run id can
-        shadow it."""
-        return f"{self.prefix}/lease"
+    def leases(self) -> str:
+        """Wildcard over the teachers' lease keys (a liveliness query on it lists the job's teachers)."""
+        return f"{self.prefix}/lease/*"
 
 
 @dataclass(frozen=True)

@@ -17,14 +17,16 @@ import zenoh
 from protocol.messages import largest_limit
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-MODES = {"teacher": "peer", "worker": "client", "router": "router"}
+# A routed teacher is one of several teachers of a job behind a router (`cpdrl sweep --teachers N`): a
+# client of the router that listens nowhere itself.
+MODES = {"teacher": "peer", "worker": "client", "router": "router", "routed_teacher": "client"}
 ZENOH_FRAMING_BYTES = 4096  # room for Zenoh's own headers above our largest message
 # Workers retry fast: with Zenoh's default (1 s, doubling) a worker found a teacher 1.5 s late after 3 s.
 WORKER_RETRY = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
 _ENDPOINT = re.compile(r"[a-z0-9]+/\S+")
 MULTICAST = "scouting/multicast/enabled"
 
-Role = Literal["teacher", "worker", "router"]
+Role = Literal["teacher", "worker", "router", "routed_teacher"]
 
 
 def _set(config: zenoh.Config, key: str, value: Any) -> None:
@@ -67,10 +69,12 @@ def build_config(
     if unset("mode"):
         _set(config, "mode", MODES[role])
     if listen or unset("listen/endpoints"):  # Zenoh's default listens on every interface
-        _set(config, "listen/endpoints", listen or ([] if role == "worker" else [DEFAULT_ENDPOINT]))
+        _set(config, "listen/endpoints", listen or ([] if role in ("worker", "routed_teacher") else [DEFAULT_ENDPOINT]))
+    if role == "routed_teacher" and not connect:
+        raise ValueError("a routed teacher needs the router's endpoint to connect to")
     if connect or (unset("connect/endpoints") and role == "worker"):
         _set(config, "connect/endpoints", connect or [DEFAULT_ENDPOINT])
-    if role == "worker":
+    if role in ("worker", "routed_teacher"):
         if unset("connect/timeout_ms"):
             _set(config, "connect/timeout_ms", -1)  # open() waits for a teacher that is not up yet
         if unset("connect/retry"):

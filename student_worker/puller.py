@@ -1,8 +1,10 @@
 """A pulling worker (`cpdrl worker` without `--run`): asks the teacher for the next waiting run of the
 job, trains it in a fresh process, and asks again until the teacher says the job is done.
 
-The puller only supervises. Its Zenoh session (opened by its caller, in this process) asks the job's
-`lease` key (protocol.keys.NamespaceKeys.lease) with a LeaseRequest; an offer names a run and a lease id,
+The puller only supervises. Its Zenoh session (opened by its caller, in this process) finds the job's
+teachers by their liveliness tokens on their lease keys (protocol.keys.NamespaceKeys.leases: one teacher,
+or several that each own a share of the runs) and asks them in turn, starting at a different one for each
+puller, with a LeaseRequest, until one offers a run; an offer names a run and a lease id,
 and the puller starts the child process `child_command(offer)` names (with subprocess, never a fork of
 this process: STACK.md), e.g. `python -m cpdrl worker --run RUN --lease LEASE ...`, which confirms the
 lease by joining the run with it and trains it. One run per process, so no torch, numpy or SB3 state of
@@ -12,24 +14,35 @@ module imports no learner: the puller stays small.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import socket
 import subprocess
 import threading
 import time
+import zlib
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import zenoh
 
 from protocol.codec import ProtocolError
-from protocol.keys import NamespaceKeys, check_name
+from protocol.keys import NamespaceKeys, check_name, check_teacher_id
 from protocol.messages import LeaseOffer, LeaseRequest, from_bytes, limits_for, to_bytes
 from protocol.presets import get_preset
 from student_worker import EXIT_REFUSED
 from student_worker.session import WorkerRefused
 
 log = logging.getLogger("cpdrl.worker")
+
+
+class Ended(NamedTuple):
+    """How a lease ended, to be reported to the teacher that offered it."""
+
+    teacher: str
+    lease_id: str
+    how: str  # finished | released
 ASK_TIMEOUT_S = 5.0
 POLL_S = 1.0  # between requests while nothing is waiting (and while no teacher answers)
 TEACHER_TIMEOUT_S = 600.0  # no teacher answering for this long: give up (exit 1)
@@ -59,7 +72,7 @@ class PullingWorker:
         say: Callable[[str], None] | None = None,
     ) -> None:
         self.zenoh = session
-        self.key = NamespaceKeys(namespace).lease
+        self.keys = NamespaceKeys(namespace)
         self.worker_id = check_name(worker_id, "worker_id")
         self.presets = [get_preset(name).name for name in presets]  # an unknown preset fails here, not later
         self.child_command = child_command
@@ -68,11 +81,25 @@ class PullingWorker:
         self.limits = limits_for(get_preset(self.presets[0] if self.presets else "point_mass"))  # 64 KiB kinds
         self.say = say or (lambda line: print(f"cpdrl worker {self.worker_id}: {line}", flush=True))
         self.served: list[tuple[str, int]] = []  # (run id, its child's exit code), in order
+        self.refusals: dict[str, LeaseOffer] = {}  # teacher -> its refusal, of the last round of asking
+        self.teacher_count = 0  # teachers found in the last round of asking
 
-    def ask(self, request: LeaseRequest) -> LeaseOffer | None:
-        """One LeaseRequest: the teacher's answer, or None when no teacher answered. An answer this side
-        cannot read (another protocol version) raises WorkerRefused."""
-        for reply in self.zenoh.get(self.key, payload=to_bytes(request), timeout=ASK_TIMEOUT_S):
+    def teachers(self) -> list[str]:
+        """The job's teachers now (the liveliness tokens on their lease keys), in the order this puller
+        asks them: starting at one of its own, so that pullers spread over the teachers."""
+        ids = set()
+        for reply in self.zenoh.liveliness().get(self.keys.leases, timeout=ASK_TIMEOUT_S):
+            if reply.ok is not None:
+                with contextlib.suppress(ProtocolError):
+                    ids.add(check_teacher_id(str(reply.ok.key_expr).rsplit("/", 1)[-1]))
+        ordered = sorted(ids, key=lambda teacher: int(teacher[1:]))
+        start = zlib.crc32(self.worker_id.encode()) % len(ordered) if ordered else 0
+        return ordered[start:] + ordered[:start]
+
+    def ask(self, teacher: str, request: LeaseRequest) -> LeaseOffer | None:
+        """One LeaseRequest to one teacher: its answer, or None when it did not answer. An answer this
+        side cannot read (another protocol version) raises WorkerRefused."""
+        for reply in self.zenoh.get(self.keys.lease(teacher), payload=to_bytes(request), timeout=ASK_TIMEOUT_S):
             if reply.ok is None:
                 log.warning("lease request answered with an error: %s",
                             reply.err.payload.to_bytes().decode(errors="replace")[:200])
@@ -84,39 +111,62 @@ class PullingWorker:
                                     f"cannot understand the teacher's lease offer: {error}") from None
         return None
 
+    def next_offer(self, ended: Ended | None) -> tuple[Ended | None, str | None, LeaseOffer | None]:
+        """Ask the teachers in turn until one offers a run, reporting `ended` to the teacher it came
+        from. Returns (the report still to make, the offering teacher, its offer), the offer None when
+        none offered; then the teacher's refusals are in self.refusals (empty: no teacher answered)."""
+        self.refusals = {}
+        teachers = self.teachers()
+        for teacher in teachers:
+            report = (ended.lease_id, ended.how) if ended is not None and ended.teacher == teacher else ("", "")
+            answer = self.ask(teacher, LeaseRequest(self.worker_id, list(self.presets), *report))
+            if answer is None:
+                continue
+            if report[0]:
+                ended = None
+            if answer.accepted:
+                return ended, teacher, answer
+            self.refusals[teacher] = answer
+        self.teacher_count = len(teachers)
+        return ended, None, None
+
     def run(self) -> int:
-        """Lease, train, report, until the job is done (0). Interrupted: 130, after stopping the child and
-        releasing its lease. The teacher refusing this worker: EXIT_REFUSED. No teacher answering for
-        `teacher_timeout_s`, or children failing `max_failures` times in a row: 1."""
-        ended = ("", "")  # (lease id, how it ended): reported with the next request, until one is answered
+        """Lease, train, report, until the job is done (0): every teacher of the job says so. Interrupted:
+        130, after stopping the child and releasing its lease. A teacher refusing this worker:
+        EXIT_REFUSED. No teacher answering for `teacher_timeout_s`, or children failing `max_failures`
+        times in a row: 1."""
+        ended: Ended | None = None  # how the last lease ended: reported to its teacher with the next request
         last_answer = time.monotonic()
         failures = 0
         while not self.stop.is_set():
             try:
-                offer = self.ask(LeaseRequest(self.worker_id, list(self.presets), *ended))
+                ended, teacher, offer = self.next_offer(ended)
             except WorkerRefused as refusal:
                 self.say(str(refusal))
                 return EXIT_REFUSED
             if offer is None:
-                if time.monotonic() - last_answer > self.teacher_timeout_s:
-                    self.say(f"no teacher answered on {self.key} for {self.teacher_timeout_s:.0f} s; giving up")
+                if self.refusals:
+                    last_answer = time.monotonic()
+                elif time.monotonic() - last_answer > self.teacher_timeout_s:
+                    self.say(f"no teacher answered on {self.keys.leases} for {self.teacher_timeout_s:.0f} s; giving up")
                     return EXIT_FAILED
+                final = [a for a in self.refusals.values() if a.refusal not in ("nothing_waiting", "job_done")]
+                if final:
+                    self.say(f"the teacher refused this worker ({final[0].refusal}): {final[0].reason}")
+                    return EXIT_REFUSED
+                done = {t: a.reason for t, a in self.refusals.items() if a.refusal == "job_done"}
+                if done and len(done) == self.teacher_count:
+                    reasons = "; ".join(f"{t}: {reason}" for t, reason in sorted(done.items()))
+                    self.say(f"the job is done ({reasons}); runs this worker served: {len(self.served)}")
+                    return 0
                 self.stop.wait(self.poll_s)
                 continue
-            last_answer, ended = time.monotonic(), ("", "")
-            if offer.refusal == "job_done":
-                self.say(f"the job is done ({offer.reason}); runs this worker served: {len(self.served)}")
-                return 0
-            if offer.refusal == "nothing_waiting":
-                self.stop.wait(self.poll_s)
-                continue
-            if not offer.accepted:
-                self.say(f"the teacher refused this worker ({offer.refusal}): {offer.reason}")
-                return EXIT_REFUSED
-            self.say(f"run {offer.run_id} leased (lease {offer.lease_id}); training it in a new process")
+            last_answer = time.monotonic()
+            self.say(f"run {offer.run_id} leased (lease {offer.lease_id}, teacher {teacher}); "
+                     "training it in a new process")
             code = self.train(offer)
             self.served.append((offer.run_id, code))
-            ended = (offer.lease_id, "finished" if code == 0 else "released")
+            ended = Ended(teacher, offer.lease_id, "finished" if code == 0 else "released")
             if self.stop.is_set():
                 break
             self.say(f"run {offer.run_id} {'finished' if code == 0 else f'released: its worker exited {code}'}")
@@ -146,11 +196,11 @@ class PullingWorker:
                         child.kill()
                         return child.wait()
 
-    def _report(self, ended: tuple[str, str]) -> None:
+    def _report(self, ended: Ended | None) -> None:
         """Tell the teacher how the last lease ended, asking for nothing more (best effort: unreported,
         the lease runs out by itself)."""
-        if ended[0]:
+        if ended is not None:
             try:
-                self.ask(LeaseRequest(self.worker_id, [], *ended))
+                self.ask(ended.teacher, LeaseRequest(self.worker_id, [], ended.lease_id, ended.how))
             except (WorkerRefused, zenoh.ZError):
-                log.debug("could not report lease %s", ended[0], exc_info=True)
+                log.debug("could not report lease %s", ended.lease_id, exc_info=True)

@@ -18,7 +18,7 @@ import threading
 import time
 import traceback
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
@@ -28,7 +28,7 @@ import numpy as np
 import zenoh
 
 from protocol.codec import ProtocolError
-from protocol.keys import NamespaceKeys, ParsedKey, RunKeys, parse_key
+from protocol.keys import DEFAULT_TEACHER, NamespaceKeys, ParsedKey, RunKeys, check_teacher_id, parse_key
 from protocol.messages import Ack, LeaseOffer, Limits, Message, Status, Welcome, from_bytes, limits_for, to_bytes
 from protocol.presets import get_preset
 from protocol.runspec import RunSpec
@@ -127,8 +127,10 @@ class TeacherService:
     def __init__(
         self, specs: list[RunSpec], namespace: str, out_dir: Path, session: zenoh.Session,
         status_period: float = 1.0, resume: bool = False, lease_offer_s: float = OFFER_S,
-        lease_grace_s: float = GRACE_S,
+        lease_grace_s: float = GRACE_S, teacher_id: str = DEFAULT_TEACHER, foreign: Collection[str] = (),
     ) -> None:
+        """`specs`: the runs this teacher owns. `teacher_id` names it among the job's teachers (its lease
+        key); `foreign`: the job's runs that other teachers own, whose messages it leaves to them."""
         ids = [s.run_id for s in specs]
         if len(set(ids)) != len(ids):
             raise ValueError(f"run ids must be unique: {ids}")
@@ -156,24 +158,33 @@ class TeacherService:
                 self.leases.mark_finished(run_id)
         # A LeaseRequest carries no arrays: any preset's limits read it (all kinds but two are 64 KiB).
         self.job_limits = next(iter(self.runs.values())).limits if self.runs else limits_for(get_preset("point_mass"))
-        put = self.inbox.put
+        self.teacher_id = check_teacher_id(teacher_id)
+        # Runs of the job that other teachers own: their messages reach this teacher too (the wildcards)
+        # and are dropped in the callback, unanswered, uncounted; their queries get no reply from here.
+        self.foreign = frozenset(foreign) - set(self.runs)
+        put, mine = self.inbox.put, self._mine
         self._handles = [
-            session.declare_queryable(self.namespace.hello, lambda q: put(("hello", str(q.key_expr), q))),
+            session.declare_queryable(self.namespace.hello, lambda q: mine(q) and put(("hello", str(q.key_expr), q))),
             session.declare_subscriber(
-                self.namespace.episodes, lambda s: put(("episode", str(s.key_expr), s.payload.to_bytes()))
+                self.namespace.episodes,
+                lambda s: mine(s) and put(("episode", str(s.key_expr), s.payload.to_bytes()))
             ),
             session.declare_subscriber(
-                self.namespace.eval, lambda s: put(("evaluation", str(s.key_expr), s.payload.to_bytes()))
+                self.namespace.eval, lambda s: mine(s) and put(("evaluation", str(s.key_expr), s.payload.to_bytes()))
             ),
             session.liveliness().declare_subscriber(
-                self.namespace.alive_workers, lambda s: put(("alive", str(s.key_expr), s.kind)), history=True
+                self.namespace.alive_workers, lambda s: mine(s) and put(("alive", str(s.key_expr), s.kind)),
+                history=True,
             ),
-            session.declare_queryable(self.namespace.lease, lambda q: put(("lease", str(q.key_expr), q))),
+            session.declare_queryable(self.namespace.lease(self.teacher_id),
+                                      lambda q: put(("lease", str(q.key_expr), q))),
             session.declare_queryable(self.namespace.checkpoint_put,
-                                      lambda q: put(("checkpoint_put", str(q.key_expr), q))),
+                                      lambda q: mine(q) and put(("checkpoint_put", str(q.key_expr), q))),
             session.declare_queryable(self.namespace.checkpoint_get,
-                                      lambda q: put(("checkpoint_get", str(q.key_expr), q))),
+                                      lambda q: mine(q) and put(("checkpoint_get", str(q.key_expr), q))),
         ]
+        # How pulling workers find this teacher (a liveliness query on NamespaceKeys.leases).
+        self._lease_token = session.liveliness().declare_token(self.namespace.lease(self.teacher_id))
         for run in self.runs.values():
             run.token = session.liveliness().declare_token(run.keys.alive_teacher)
         self.handlers: dict[str, Callable[[HostedRun, ParsedKey, Any], Outcome | None]] = {
@@ -181,6 +192,16 @@ class TeacherService:
             "alive_checked": self._alive_checked,
             "checkpoint_put": self._checkpoint_put, "checkpoint_get": self._checkpoint_get,
         }
+
+    def _mine(self, sample_or_query: Any) -> bool:
+        """False for a message of a run another teacher owns (a query of one is closed unanswered here,
+        in the callback, so that its asker hears only the owner)."""
+        parts = str(sample_or_query.key_expr).split("/", 3)
+        if len(parts) < 3 or parts[2] not in self.foreign:
+            return True
+        if isinstance(sample_or_query, zenoh.Query):
+            sample_or_query.drop()
+        return False
 
     # -- the loop --------------------------------------------------------------------------------
 
@@ -445,6 +466,7 @@ class TeacherService:
                 log.exception("run %s: closing its files failed", run.session.spec.run_id)
         for handle in self._handles:
             handle.undeclare()
+        self._lease_token.undeclare()
         self._syncs.shutdown()
 
 

@@ -119,7 +119,8 @@ def state_hashes(run_dir: Path) -> list[str]:
 def ask(session, namespace: str, request: LeaseRequest, timeout: float = 5.0) -> LeaseOffer:
     """One LeaseRequest's answer (asked again while no teacher answers, for up to `timeout`)."""
     deadline = time.monotonic() + timeout
-    while not (replies := list(session.get(NamespaceKeys(namespace).lease, payload=to_bytes(request), timeout=5.0))):
+    key = NamespaceKeys(namespace).lease()
+    while not (replies := list(session.get(key, payload=to_bytes(request), timeout=5.0))):
         assert time.monotonic() < deadline, "no teacher answered"
         time.sleep(0.2)
     (reply,) = replies

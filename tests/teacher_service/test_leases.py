@@ -188,14 +188,22 @@ def test_presets_filter_the_offers_and_an_empty_request_only_reports():
     assert ask(rules, "w4", now=0.0).run_id == "pm-a"
 
 
-def test_the_lease_key_is_the_jobs_own():
+def test_each_teachers_lease_key_is_its_own_and_meets_no_run_key():
     keys = NamespaceKeys("ns")
-    assert keys.lease == "cpdrl/ns/lease"
+    assert keys.lease() == keys.lease("t0") == "cpdrl/ns/lease/t0" and keys.lease("t12") == "cpdrl/ns/lease/t12"
     assert zenoh.KeyExpr(keys.hello).intersects(zenoh.KeyExpr(RunKeys("ns", "lease").hello))
-    for wildcard in (keys.hello, keys.episodes, keys.eval, keys.status, keys.alive_workers):
-        assert not zenoh.KeyExpr(wildcard).intersects(zenoh.KeyExpr(keys.lease)), wildcard
+    run = RunKeys("ns", "lease")  # a run named like the key: none of its keys meets a teacher's
+    for wildcard in (keys.hello, keys.episodes, keys.eval, keys.status, keys.alive_workers, keys.checkpoint_put,
+                     keys.checkpoint_get, run.hello, run.episodes, run.eval, run.status, run.alive_teacher,
+                     run.checkpoint_put, run.alive_workers):
+        assert not zenoh.KeyExpr(wildcard).intersects(zenoh.KeyExpr(keys.lease("t0"))), wildcard
+    for token in (run.alive_teacher, run.alive_worker("t0")):  # the teachers' liveliness query sees no run's token
+        assert not zenoh.KeyExpr(keys.leases).intersects(zenoh.KeyExpr(token)), token
     with pytest.raises(ProtocolError):
-        parse_key(keys.lease)  # no run handler ever sees it
+        parse_key(keys.lease())  # no run handler ever sees it
+    for bad in ("hello", "t", "t-1", "T0", "t0/x", 0):
+        with pytest.raises(ProtocolError, match="teacher id"):
+            keys.lease(bad)
 
 
 # --- through TeacherService's loop ------------------------------------------------------------------
@@ -240,7 +248,7 @@ def answer(service: TeacherService, kind: str, key: str, message, expect: str):
 
 def test_the_service_offers_confirms_and_marks_a_finished_run(tmp_path: Path):
     specs = [RunSpec(run_id=f"pm-{i}", preset="point_mass", method="random", seed=i, epochs=1) for i in (1, 2)]
-    lease_key = NamespaceKeys("ns").lease
+    lease_key = NamespaceKeys("ns").lease()
     keys = RunKeys("ns", "pm-1")
     session = open_session(build_config("teacher", listen=[free_endpoint()]))
     service = TeacherService(specs, "ns", tmp_path, session)
