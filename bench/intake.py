@@ -596,6 +596,9 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="a smoke run: 1 and 16 runs, 3 s warm-up, 5 s window")
     parser.add_argument("--out", help="result file (default bench/results/intake.json; "
                         "with --quick bench/results/intake_quick.json)")
+    parser.add_argument("--label", help="keep the result under this key of the result file, beside the others "
+                        "already there (e.g. before / after a change); the code measured is the cpdrl that "
+                        "Python imports (PYTHONPATH=<a worktree of another commit> measures that commit)")
     args = parser.parse_args()
     if args.quick:
         args.runs, args.seconds, args.warmup = "1,16", 5.0, 3.0
@@ -639,6 +642,12 @@ def main() -> None:
     result = {"machine": info, "quick": args.quick, "preset": PRESET,
               "episode_steps": get_preset(PRESET).max_episode_steps, "targets": TARGETS, "met": met,
               "configurations": configs}
+    code = Path(sys.modules["protocol"].__file__).resolve().parents[1]
+    result["code"] = {"path": str(code), "commit": subprocess.run(
+        ["git", "-C", str(code), "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()}
+    if args.label:
+        labelled = json.loads(out.read_text()) if out.exists() else {}
+        result = {**{k: v for k, v in labelled.items() if k != args.label}, args.label: result}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(met, indent=2))

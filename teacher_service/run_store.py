@@ -20,8 +20,10 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 
 from protocol.runspec import config_hash
+from teacher_service.plain_state import from_plain, to_plain
 
 _RECORD_HEADER = struct.Struct("<I")
+CHECKPOINT_FORMAT = "cpdrl-teacher-1"
 log = logging.getLogger("cpdrl.teacher")
 
 
@@ -189,17 +191,27 @@ class RunStore:
 
     def save_checkpoint(self, state: dict[str, Any]) -> None:
         buffer = io.BytesIO()
-        torch.save({"config_hash": self.config_hash, **state}, buffer)
+        torch.save({"format": CHECKPOINT_FORMAT, "config_hash": self.config_hash, "state": to_plain(state)}, buffer)
         atomic_write(self.checkpoint_path, buffer.getvalue())
 
     def load_checkpoint(self) -> dict[str, Any] | None:
-        """The latest checkpoint, refused if it was written for another config; None if there is none."""
+        """The latest checkpoint, refused if it was written for another config; None if there is none. It
+        is read with weights_only=True (teacher_service.plain_state): nothing in it is ever unpickled
+        into an object, so a crafted file is refused instead of run."""
         if not self.checkpoint_path.exists():
             return None
-        state = torch.load(self.checkpoint_path, weights_only=False)
-        if state.pop("config_hash") != self.config_hash:
+        try:
+            saved = torch.load(self.checkpoint_path, map_location="cpu", weights_only=True)
+        except Exception as error:  # noqa: BLE001  (an UnpicklingError for a forbidden object, or a torn file)
+            raise ValueError(f"{self.checkpoint_path}: not a checkpoint this teacher reads, refusing to resume "
+                             f"from it ({type(error).__name__}: {str(error).splitlines()[0][:200]}); a checkpoint "
+                             "written before cpdrl's protocol 5 resumes only with the cpdrl that wrote it") from None
+        if not isinstance(saved, dict) or saved.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{self.checkpoint_path}: not a {CHECKPOINT_FORMAT} checkpoint; refusing to resume "
+                             "from it")
+        if saved["config_hash"] != self.config_hash:
             raise ValueError(f"{self.checkpoint_path}: written for another config; refusing to resume from it")
-        return state
+        return from_plain(saved["state"])
 
     def truncate_after(self, episodes: int) -> None:
         """Drop the CSV rows of episodes past a checkpoint: replaying the log writes them again."""
