@@ -35,6 +35,12 @@ from student_worker import EXIT_REFUSED
 from student_worker.session import WorkerRefused
 
 log = logging.getLogger("cpdrl.worker")
+ASK_TIMEOUT_S = 5.0
+POLL_S = 1.0  # between requests while nothing is waiting (and while no teacher answers)
+TEACHER_TIMEOUT_S = 600.0  # no teacher answering for this long: give up (exit 1)
+MAX_FAILURES = 3  # children in a row that exit with an error: this host cannot train, stop asking
+EXIT_FAILED = 1
+EXIT_INTERRUPTED = 130
 
 
 class Ended(NamedTuple):
@@ -43,12 +49,6 @@ class Ended(NamedTuple):
     teacher: str
     lease_id: str
     how: str  # finished | released
-ASK_TIMEOUT_S = 5.0
-POLL_S = 1.0  # between requests while nothing is waiting (and while no teacher answers)
-TEACHER_TIMEOUT_S = 600.0  # no teacher answering for this long: give up (exit 1)
-MAX_FAILURES = 3  # children in a row that exit with an error: this host cannot train, stop asking
-EXIT_FAILED = 1
-EXIT_INTERRUPTED = 130
 
 
 def default_puller_id() -> str:
