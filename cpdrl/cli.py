@@ -111,16 +111,23 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
+    from cpdrl.connecting import ConnectTimeout
+
+    timeout = _connect_timeout(args)
     if not args.run:  # a pulling worker: it leases the job's waiting runs one after another
         from cpdrl.processes import serve_puller
 
         if args.lease:
             raise SystemExit("cpdrl worker: --lease goes with --run")
-        return serve_puller(
-            args.namespace, [args.preset] if args.preset else sorted(PRESETS), _connect(args), args.out,
-            config_file=args.zenoh_config, lease_ms=args.lease_ms, worker_id=args.worker_id, verbose=args.verbose,
-            teacher_timeout_s=args.teacher_timeout,
-        )
+        try:
+            return serve_puller(
+                args.namespace, [args.preset] if args.preset else sorted(PRESETS), _connect(args), args.out,
+                config_file=args.zenoh_config, lease_ms=args.lease_ms, worker_id=args.worker_id,
+                verbose=args.verbose, teacher_timeout_s=args.teacher_timeout, connect_timeout_s=timeout,
+            )
+        except ConnectTimeout as error:
+            print(f"cpdrl worker: {error}", file=sys.stderr)
+            return 1
     from cpdrl.processes import serve_worker
     from student_worker import EXIT_REFUSED
     from student_worker.worker import WorkerRefused
@@ -129,11 +136,21 @@ def cmd_worker(args: argparse.Namespace) -> int:
         serve_worker(
             args.namespace, args.run, args.preset or "point_mass", _connect(args), args.out,
             config_file=args.zenoh_config, lease_ms=args.lease_ms, worker_id=args.worker_id, lease_id=args.lease or "",
+            connect_timeout_s=timeout,
         )
     except WorkerRefused as refusal:
         print(f"cpdrl worker: {refusal}", file=sys.stderr)
         return EXIT_REFUSED
+    except ConnectTimeout as error:
+        print(f"cpdrl worker: {error}", file=sys.stderr)
+        return 1
     return 0
+
+
+def _connect_timeout(args: argparse.Namespace) -> float | None:
+    if args.connect_timeout is not None and not args.connect_timeout > 0:
+        raise SystemExit(f"--connect-timeout {args.connect_timeout}: give a positive number of seconds")
+    return args.connect_timeout
 
 
 def read_status(payload: bytes, limits: list[Limits]) -> Status | None:
@@ -151,12 +168,17 @@ def cmd_status(args: argparse.Namespace) -> int:
     """Listen to a namespace's status messages for a few seconds and print the latest of each run."""
     import time
 
+    from cpdrl.connecting import ConnectTimeout
+    from cpdrl.processes import open_client
     from protocol.keys import NamespaceKeys
-    from protocol.zenoh_config import build_config, open_session
 
     limits = [limits_for(preset) for preset in ([get_preset(args.preset)] if args.preset else PRESETS.values())]
     latest: dict = {}
-    session = open_session(build_config("worker", connect=_connect(args), config_file=args.zenoh_config))
+    try:
+        session = open_client(_connect(args), args.zenoh_config, None, _connect_timeout(args), "cpdrl status")
+    except ConnectTimeout as error:
+        print(f"cpdrl status: {error}", file=sys.stderr)
+        return 1
     try:
         def keep(sample) -> None:
             status = read_status(sample.payload.to_bytes(), limits)
@@ -299,6 +321,10 @@ def parser() -> argparse.ArgumentParser:
     worker.add_argument("--lease-ms", type=int)
     worker.add_argument("--teacher-timeout", type=float,
                         help="pulling: give up after this many seconds without an answering teacher (default 600)")
+    worker.add_argument("--connect-timeout", type=float,
+                        help="give up (exit 1) after this many seconds without a connection, saying what the "
+                             "endpoint looked like (default: wait for a teacher started later, saying every 30 s "
+                             "what it waits for)")
     worker.add_argument("--lease", help=argparse.SUPPRESS)  # the lease a pulling worker's child confirms
     worker.set_defaults(func=cmd_worker)
 
@@ -309,6 +335,8 @@ def parser() -> argparse.ArgumentParser:
                         help="read statuses as this preset's only (default: as any preset's)")
     status.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (deploy/zenoh/)")
     status.add_argument("--seconds", type=float, default=3.0, help="how long to listen")
+    status.add_argument("--connect-timeout", type=float, default=10.0,
+                        help="give up (exit 1) after this many seconds without a connection (default 10)")
     status.set_defaults(func=cmd_status)
 
     evaluate = sub.add_parser("eval", help="a run's latest student checkpoint on its preset's evaluation contexts")

@@ -9,7 +9,10 @@ import threading
 from collections.abc import Collection
 from pathlib import Path
 
+import zenoh
+
 from cpdrl.config import JobConfig
+from cpdrl.connecting import open_waiting
 from cpdrl.threads import one_compute_thread
 from protocol.keys import DEFAULT_TEACHER
 from protocol.runspec import RunSpec
@@ -57,14 +60,24 @@ def serve_teacher(
         session.close()
 
 
+def open_client(connect: list[str], config_file: str | None, lease_ms: int | None, connect_timeout_s: float | None,
+                what: str) -> zenoh.Session:
+    """A worker-side session, saying every 30 s what it waits for (cpdrl.connecting); ConnectTimeout after
+    `connect_timeout_s` (None: wait for a teacher started later)."""
+    config = build_config("worker", connect=connect, config_file=config_file, lease_ms=lease_ms)
+    endpoints = json.loads(config.get_json("connect/endpoints"))
+    return open_waiting(config, endpoints, connect_timeout_s, lambda line: print(f"{what}: {line}", flush=True))
+
+
 def serve_worker(
     namespace: str, run_id: str, preset: str, connect: list[str], out: str, config_file: str | None = None,
     lease_ms: int | None = None, worker_id: str | None = None, lease_id: str = "",
+    connect_timeout_s: float | None = None,
 ) -> None:
     from student_worker.worker import StudentWorker
 
     one_compute_thread()
-    session = open_session(build_config("worker", connect=connect, config_file=config_file, lease_ms=lease_ms))
+    session = open_client(connect, config_file, lease_ms, connect_timeout_s, f"cpdrl worker {run_id}")
     worker = StudentWorker(session, namespace, run_id, preset, Path(out), worker_id=worker_id, lease_id=lease_id)
     try:
         worker.run()
@@ -76,7 +89,7 @@ def serve_worker(
 def serve_puller(
     namespace: str, presets: list[str], connect: list[str], out: str, config_file: str | None = None,
     lease_ms: int | None = None, worker_id: str | None = None, verbose: bool = False,
-    teacher_timeout_s: float | None = None,
+    teacher_timeout_s: float | None = None, connect_timeout_s: float | None = None,
 ) -> int:
     """Ask for runs until the job is done; each leased run is `cpdrl worker --run RUN --lease LEASE` (the
     single-run worker, its id `<puller id>-<run id>`) in a child process. Returns the exit code."""
@@ -93,7 +106,7 @@ def serve_puller(
         command += ["--zenoh-config", config_file] if config_file else []
         return command + (["--lease-ms", str(lease_ms)] if lease_ms else [])
 
-    session = open_session(build_config("worker", connect=connect, config_file=config_file, lease_ms=lease_ms))
+    session = open_client(connect, config_file, lease_ms, connect_timeout_s, f"cpdrl worker {puller_id}")
     stop = _stop_on_signals()
     try:
         puller = PullingWorker(session, namespace, puller_id, presets, child, stop=stop,
