@@ -125,10 +125,14 @@ class CsvLog:
             self._rewrite()
 
     def _rewrite(self) -> None:
-        with open(self.path, "w", newline="") as f:
+        """The whole file again, written aside and renamed over it: a crash or a full disk midway leaves
+        the previous file whole."""
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        with open(tmp, "w", newline="") as f:
             writer = csv.DictWriter(f, self.fields)
             writer.writeheader()
             writer.writerows(self.rows)
+        os.replace(tmp, self.path)
 
 
 class RunStore:
