@@ -17,6 +17,7 @@ from protocol.zenoh_config import build_config, open_session
 from teacher_service.leases import FINISHED_FILE, Leases
 from teacher_service.service import TeacherService
 from tests.service_helpers import free_endpoint
+from tests.teacher_service.stand_ins import Query
 
 RUNS = {"pm-a": "point_mass", "pm-b": "point_mass", "st-c": "stump_tracks_trivial"}
 BOTH = ("point_mass", "stump_tracks_trivial")
@@ -207,32 +208,6 @@ def test_each_teachers_lease_key_is_its_own_and_meets_no_run_key():
 
 
 # --- through TeacherService's loop ------------------------------------------------------------------
-
-
-class Query:
-    """Stands in for the zenoh.Query a Hello or a LeaseRequest arrives as."""
-
-    def __init__(self, payload: bytes, key: str) -> None:
-        self.payload = _Payload(payload)
-        self.key_expr = key
-        self.answers: list[bytes] = []
-
-    def reply(self, key: str, payload: bytes) -> None:
-        self.answers.append(payload)
-
-    def __enter__(self) -> Query:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-
-class _Payload:
-    def __init__(self, data: bytes) -> None:
-        self.data = data
-
-    def to_bytes(self) -> bytes:
-        return self.data
 
 
 LIMITS = limits_for(POINT_MASS)

@@ -5,8 +5,6 @@ episode applied in memory but not yet in the log, a teacher dying before its com
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 from protocol.episode import Episode
 from protocol.keys import RunKeys
 from protocol.messages import EpisodeMessage, Hello, from_bytes, limits_for, to_bytes
@@ -16,34 +14,7 @@ from student_worker.scripted import synthetic_episode
 from teacher_service.run_store import EpisodeLog
 from teacher_service.service import TeacherService
 from tests.service_helpers import free_endpoint
-
-
-class HelloQuery:
-    """Stands in for the zenoh.Query a Hello arrives as, so the test decides where it sits in the inbox;
-    it notes how many episodes the log held when it was answered."""
-
-    def __init__(self, hello: Hello, key: str, log: Path) -> None:
-        self.payload = _Payload(to_bytes(hello))
-        self.key_expr = key
-        self.log = log
-        self.answers: list[tuple[bytes, int]] = []
-
-    def reply(self, key: str, payload: bytes) -> None:
-        self.answers.append((payload, sum(1 for _ in EpisodeLog.read(self.log))))
-
-    def __enter__(self) -> HelloQuery:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-
-class _Payload:
-    def __init__(self, data: bytes) -> None:
-        self.data = data
-
-    def to_bytes(self) -> bytes:
-        return self.data
+from tests.teacher_service.stand_ins import Query
 
 
 def test_a_welcome_counts_only_episodes_already_durable(tmp_path):
@@ -53,18 +24,21 @@ def test_a_welcome_counts_only_episodes_already_durable(tmp_path):
     service = TeacherService([spec], "ns", tmp_path, session)
     log = tmp_path / spec.run_id / "episodes.log"
     try:
-        first = HelloQuery(Hello("w1", spec.run_id, "point_mass"), keys.hello, log)
+        def logged() -> int:  # how many episodes the log held when a Hello was answered
+            return sum(1 for _ in EpisodeLog.read(log))
+
+        first = Query(to_bytes(Hello("w1", spec.run_id, "point_mass")), keys.hello, logged)
         service.inbox.put(("hello", keys.hello, first))
         service.step(timeout=1.0)
         dealt = service.runs[spec.run_id].session.outstanding[0]
         episode: Episode = synthetic_episode(dealt.context, 4, 2, 3, None)
         message = EpisodeMessage.from_episode(spec.run_id, "w1", 0, dealt.context_id, dealt.version, episode)
-        again = HelloQuery(Hello("w1", spec.run_id, "point_mass"), keys.hello, log)
+        again = Query(to_bytes(Hello("w1", spec.run_id, "point_mass")), keys.hello, logged)
         service.inbox.put(("episode", keys.episodes, to_bytes(message)))
         service.inbox.put(("hello", keys.hello, again))  # drained in the same turn as the episode
         service.step(timeout=1.0)
-        (payload, logged), = again.answers
-        assert from_bytes(payload, "welcome", limits).last_acked_seq == 0 and logged == 1
+        (payload,), (held,) = again.answers, again.notes
+        assert from_bytes(payload, "welcome", limits).last_acked_seq == 0 and held == 1
     finally:
         service.close()
         session.close()
