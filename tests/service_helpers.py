@@ -12,7 +12,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from cpdrl.config import JobConfig
+from cpdrl.config import JobConfig, load_job
 from protocol.zenoh_config import build_config, open_session
 
 # A tiny budget: 3 epochs of 1024 steps, updates every 10 episodes, small evaluations.
@@ -29,8 +29,29 @@ def free_endpoint() -> str:
 
 
 def tiny_job(tmp_path: Path, **changes: Any) -> JobConfig:
-    settings = {**TINY, "out": str(tmp_path / "runs"), "namespace": f"t{os.getpid()}", **changes}
-    return JobConfig.from_dict(settings)
+    return JobConfig.from_dict(_tiny_settings(tmp_path, changes))
+
+
+def tiny_job_file(tmp_path: Path, **changes: Any) -> tuple[Path, JobConfig]:
+    """tiny_job's settings as the TOML file `cpdrl sweep` and `cpdrl run` take (tmp_path/job.toml), and
+    the job it loads as."""
+    settings = _tiny_settings(tmp_path, changes)
+    lines = [f"{key} = {json.dumps(value)}" for key, value in settings.items() if not isinstance(value, dict)]
+    for table, values in settings.items():
+        if isinstance(values, dict):
+            nested = {k: v for k, v in values.items() if isinstance(v, dict)}
+            lines += [f"[{table}]", *(f"{k} = {json.dumps(v)}" for k, v in values.items() if k not in nested)]
+            for name, inner in nested.items():
+                lines += [f"[{table}.{name}]", *(f"{k} = {json.dumps(v)}" for k, v in inner.items())]
+    path = tmp_path / "job.toml"
+    path.write_text("\n".join(lines) + "\n")
+    job = load_job(path)
+    assert job == JobConfig.from_dict(settings), "the TOML file does not load as the job it was written from"
+    return path, job
+
+
+def _tiny_settings(tmp_path: Path, changes: dict[str, Any]) -> dict[str, Any]:
+    return {**TINY, "out": str(tmp_path / "runs"), "namespace": f"t{os.getpid()}", **changes}
 
 
 def cpdrl_command(*args: str) -> list[str]:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from cpdrl.config import JobConfig, load_job
+from cpdrl.config import JobConfig
 from cpdrl.inprocess import run_in_process
 from deploy import netns
 from protocol.keys import NamespaceKeys, RunKeys
@@ -32,6 +32,7 @@ from tests.service_helpers import (
     stop,
     teacher_process,
     tiny_job,
+    tiny_job_file,
     wait_until,
 )
 
@@ -46,27 +47,8 @@ def two_runs(tmp_path: Path, namespace: str, seeds: tuple[int, ...] = (1, 2),
              epochs: int = 2) -> tuple[Path, JobConfig]:
     """A job file of tiny CURROT runs (by default two of 2 epochs of 1024 steps, tests/service_helpers.TINY
     otherwise; an update every 5 episodes: several per run), as `cpdrl sweep` takes it, and the job it is."""
-    config = tmp_path / "job.toml"
-    config.write_text(f"""preset = "point_mass"
-methods = ["currot"]
-seeds = {list(seeds)}
-epochs = {epochs}
-namespace = "{namespace}"
-out = "{tmp_path / 'runs'}"
-[curriculum.currot]
-n_update = 5
-[ppo]
-n_steps = 1024
-batch_size = 128
-n_epochs = 2
-[evaluation]
-eval_every = 1
-eval_episodes = 5
-""")
-    job = load_job(config)
-    assert job.runs() == tiny_job(tmp_path, methods=["currot"], seeds=list(seeds), epochs=epochs, namespace=namespace,
-                                  curriculum={"currot": {"n_update": 5}}).runs()
-    return config, job
+    return tiny_job_file(tmp_path, methods=["currot"], seeds=list(seeds), epochs=epochs, namespace=namespace,
+                         curriculum={"currot": {"n_update": 5}})
 
 
 def sweep_process(config: Path, endpoint: str, results: Path, tmp_path: Path, lab: netns.Lab | None = None):

@@ -14,32 +14,25 @@ from pathlib import Path
 import pytest
 
 from cpdrl.config import load_job
-from tests.service_helpers import SPAWNED, cpdrl_command, free_endpoint, read_log_records, stop, wait_until
+from tests.service_helpers import (
+    SPAWNED,
+    cpdrl_command,
+    free_endpoint,
+    read_log_records,
+    stop,
+    tiny_job_file,
+    wait_until,
+)
 
 pytestmark = pytest.mark.slow
 
 
 def four_runs(tmp_path: Path, epochs: int, listen: str = "") -> Path:
-    """Four tiny runs; `listen`: the endpoint local runs are served on (the router's, with two teachers)."""
-    config = tmp_path / "job.toml"
-    network = f'[network]\nlisten = ["{listen}"]\n' if listen else ""
-    config.write_text(f"""preset = "point_mass"
-methods = ["currot", "random"]
-seeds = [1, 2]
-epochs = {epochs}
-workers = 2
-namespace = "teach{os.getpid()}{int(time.time() * 1000) % 100000}"
-out = "{tmp_path / 'runs'}"
-[curriculum.currot]
-n_update = 10
-[ppo]
-n_steps = 1024
-batch_size = 128
-n_epochs = 2
-[evaluation]
-eval_every = 1
-eval_episodes = 5
-{network}""")
+    """Four tiny runs (tests/service_helpers.TINY), two side by side; `listen`: the endpoint local runs are
+    served on (the router's, with two teachers)."""
+    config, _ = tiny_job_file(tmp_path, methods=["currot", "random"], seeds=[1, 2], epochs=epochs, workers=2,
+                              namespace=f"teach{os.getpid()}{int(time.time() * 1000) % 100000}",
+                              curriculum={"currot": {"n_update": 10}}, network={"listen": [listen]} if listen else {})
     return config
 
 
