@@ -51,6 +51,18 @@ class Ended(NamedTuple):
     how: str  # finished | released
 
 
+class Round(NamedTuple):
+    """One round of asking the teachers: the report still to make, the offering teacher and its offer
+    (None when none offered), the others' refusals by teacher (none: no teacher answered), and how many
+    teachers there were."""
+
+    ended: Ended | None
+    teacher: str | None
+    offer: LeaseOffer | None
+    refusals: dict[str, LeaseOffer]
+    teachers: int
+
+
 def default_puller_id() -> str:
     """<host>-<pid>: unique among the pullers of a job."""
     host = "".join(ch if ch.isalnum() or ch in "-_." else "-" for ch in socket.gethostname())[:40]
@@ -81,8 +93,6 @@ class PullingWorker:
         self.limits = limits_for(get_preset(self.presets[0] if self.presets else "point_mass"))  # 64 KiB kinds
         self.say = say or (lambda line: print(f"cpdrl worker {self.worker_id}: {line}", flush=True))
         self.served: list[tuple[str, int]] = []  # (run id, its child's exit code), in order
-        self.refusals: dict[str, LeaseOffer] = {}  # teacher -> its refusal, of the last round of asking
-        self.teacher_count = 0  # teachers found in the last round of asking
 
     def teachers(self) -> list[str]:
         """The job's teachers now (the liveliness tokens on their lease keys), in the order this puller
@@ -111,11 +121,9 @@ class PullingWorker:
                                     f"cannot understand the teacher's lease offer: {error}") from None
         return None
 
-    def next_offer(self, ended: Ended | None) -> tuple[Ended | None, str | None, LeaseOffer | None]:
-        """Ask the teachers in turn until one offers a run, reporting `ended` to the teacher it came
-        from. Returns (the report still to make, the offering teacher, its offer), the offer None when
-        none offered; then the teacher's refusals are in self.refusals (empty: no teacher answered)."""
-        self.refusals = {}
+    def next_offer(self, ended: Ended | None) -> Round:
+        """Ask the teachers in turn until one offers a run, reporting `ended` to the teacher it came from."""
+        refusals: dict[str, LeaseOffer] = {}
         teachers = self.teachers()
         for teacher in teachers:
             report = (ended.lease_id, ended.how) if ended is not None and ended.teacher == teacher else ("", "")
@@ -125,10 +133,9 @@ class PullingWorker:
             if report[0]:
                 ended = None
             if answer.accepted:
-                return ended, teacher, answer
-            self.refusals[teacher] = answer
-        self.teacher_count = len(teachers)
-        return ended, None, None
+                return Round(ended, teacher, answer, refusals, len(teachers))
+            refusals[teacher] = answer
+        return Round(ended, None, None, refusals, len(teachers))
 
     def run(self) -> int:
         """Lease, train, report, until the job is done (0): every teacher of the job says so. Interrupted:
@@ -140,22 +147,23 @@ class PullingWorker:
         failures = 0
         while not self.stop.is_set():
             try:
-                ended, teacher, offer = self.next_offer(ended)
+                asked = self.next_offer(ended)
             except WorkerRefused as refusal:
                 self.say(str(refusal))
                 return EXIT_REFUSED
+            ended, teacher, offer = asked.ended, asked.teacher, asked.offer
             if offer is None:
-                if self.refusals:
+                if asked.refusals:
                     last_answer = time.monotonic()
                 elif time.monotonic() - last_answer > self.teacher_timeout_s:
                     self.say(f"no teacher answered on {self.keys.leases} for {self.teacher_timeout_s:.0f} s; giving up")
                     return EXIT_FAILED
-                final = [a for a in self.refusals.values() if a.refusal not in ("nothing_waiting", "job_done")]
+                final = [a for a in asked.refusals.values() if a.refusal not in ("nothing_waiting", "job_done")]
                 if final:
                     self.say(f"the teacher refused this worker ({final[0].refusal}): {final[0].reason}")
                     return EXIT_REFUSED
-                done = {t: a.reason for t, a in self.refusals.items() if a.refusal == "job_done"}
-                if done and len(done) == self.teacher_count:
+                done = {t: a.reason for t, a in asked.refusals.items() if a.refusal == "job_done"}
+                if done and len(done) == asked.teachers:
                     reasons = "; ".join(f"{t}: {reason}" for t, reason in sorted(done.items()))
                     self.say(f"the job is done ({reasons}); runs this worker served: {len(self.served)}")
                     return 0

@@ -29,11 +29,11 @@ def to_plain(value: Any) -> Any:
         if ARRAY in value or SCALAR in value:
             raise TypeError(f"to_plain: a dict may not have the key {ARRAY!r} or {SCALAR!r}")
         return {key: to_plain(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return type(value)(to_plain(item) for item in value) if type(value) in (list, tuple) else _refuse(value)
+    if type(value) in (list, tuple):  # not a subclass (a named tuple): it would come back as its class
+        return type(value)(to_plain(item) for item in value)
     if isinstance(value, (torch.Tensor, bool, int, float, str, type(None))):
         return value
-    return _refuse(value)
+    raise TypeError(f"to_plain: cannot store a {type(value).__name__} in a checkpoint")
 
 
 def from_plain(value: Any) -> Any:
@@ -46,7 +46,3 @@ def from_plain(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return type(value)(from_plain(item) for item in value)
     return value
-
-
-def _refuse(value: Any) -> Any:
-    raise TypeError(f"to_plain: cannot store a {type(value).__name__} in a checkpoint")

@@ -164,24 +164,22 @@ class TeacherService:
         self.foreign = frozenset(foreign) - set(self.runs)
         put, mine = self.inbox.put, self._mine
         self._handles = [
-            session.declare_queryable(self.namespace.hello, lambda q: mine(q) and put(("hello", str(q.key_expr), q))),
+            session.declare_queryable(self.namespace.hello, lambda q: (key := mine(q)) and put(("hello", key, q))),
             session.declare_subscriber(
-                self.namespace.episodes,
-                lambda s: mine(s) and put(("episode", str(s.key_expr), s.payload.to_bytes()))
+                self.namespace.episodes, lambda s: (key := mine(s)) and put(("episode", key, s.payload.to_bytes()))
             ),
             session.declare_subscriber(
-                self.namespace.eval, lambda s: mine(s) and put(("evaluation", str(s.key_expr), s.payload.to_bytes()))
+                self.namespace.eval, lambda s: (key := mine(s)) and put(("evaluation", key, s.payload.to_bytes()))
             ),
             session.liveliness().declare_subscriber(
-                self.namespace.alive_workers, lambda s: mine(s) and put(("alive", str(s.key_expr), s.kind)),
-                history=True,
+                self.namespace.alive_workers, lambda s: (key := mine(s)) and put(("alive", key, s.kind)), history=True,
             ),
             session.declare_queryable(self.namespace.lease(self.teacher_id),
                                       lambda q: put(("lease", str(q.key_expr), q))),
             session.declare_queryable(self.namespace.checkpoint_put,
-                                      lambda q: mine(q) and put(("checkpoint_put", str(q.key_expr), q))),
+                                      lambda q: (key := mine(q)) and put(("checkpoint_put", key, q))),
             session.declare_queryable(self.namespace.checkpoint_get,
-                                      lambda q: mine(q) and put(("checkpoint_get", str(q.key_expr), q))),
+                                      lambda q: (key := mine(q)) and put(("checkpoint_get", key, q))),
         ]
         # How pulling workers find this teacher (a liveliness query on NamespaceKeys.leases).
         self._lease_token = session.liveliness().declare_token(self.namespace.lease(self.teacher_id))
@@ -193,15 +191,16 @@ class TeacherService:
             "checkpoint_put": self._checkpoint_put, "checkpoint_get": self._checkpoint_get,
         }
 
-    def _mine(self, sample_or_query: Any) -> bool:
-        """False for a message of a run another teacher owns (a query of one is closed unanswered here,
-        in the callback, so that its asker hears only the owner)."""
-        parts = str(sample_or_query.key_expr).split("/", 3)
+    def _mine(self, sample_or_query: Any) -> str:
+        """The message's key, or "" for a message of a run another teacher owns (a query of one is closed
+        unanswered here, in the callback, so that its asker hears only the owner)."""
+        key = str(sample_or_query.key_expr)
+        parts = key.split("/", 3)
         if len(parts) < 3 or parts[2] not in self.foreign:
-            return True
+            return key
         if isinstance(sample_or_query, zenoh.Query):
             sample_or_query.drop()
-        return False
+        return ""
 
     # -- the loop --------------------------------------------------------------------------------
 
