@@ -1,7 +1,10 @@
 """`cpdrl run`: the whole job on one machine, teacher and workers as separate OS processes on loopback.
 
 Workers are started with subprocess (never fork: STACK.md), one per run, `workers` at a time; one that
-dies is started again for its run. Progress comes from the teacher's status messages.
+dies is started again for its run. A teacher (or the router) killed by a signal (an OOM kill, a crash)
+is started again, a teacher with `--resume`, and the workers rejoin it by themselves; one that exits
+with a code of its own (its own error, which a restart would repeat) ends the job. Progress comes from
+the teacher's status messages.
 
 With `listen` (`cpdrl sweep --listen ENDPOINT`) only the teacher starts, listening there, and pulling
 workers of any host (`cpdrl worker --connect ENDPOINT`) lease the runs; a run is done when the teacher
@@ -14,6 +17,7 @@ workers, pullers and this launcher connect to the router and need not know which
 from __future__ import annotations
 
 import json
+import os
 import queue
 import signal
 import socket
@@ -24,6 +28,7 @@ import time
 from collections import Counter, deque
 from pathlib import Path
 
+from cpdrl.chaos import LIFE_VARIABLE
 from cpdrl.config import JobConfig
 from cpdrl.records import export_record, has_record
 from protocol.keys import NamespaceKeys
@@ -73,18 +78,19 @@ class Launcher:
         self.endpoint = listen_on[0] if listen_on else free_loopback_endpoint()
         self.out = Path(job.out)
         self.lease_ms = lease_ms
-        self.restarts: Counter[str] = Counter()
+        self.restarts: Counter[str] = Counter()  # by run id (its worker), "teacher K" and "the router"
         self.status: dict[str, Status] = {}
         self.teacher_count = teachers
-        self.teachers: list[subprocess.Popen] = []
+        self.teachers: dict[int, subprocess.Popen] = {}
         self.router: subprocess.Popen | None = None
         self.workers: dict[str, subprocess.Popen] = {}
 
-    def teacher_command(self, index: int = 0) -> list[str]:
-        """Teacher `index` of the job's; with several, a client of the router (its runs: every N-th)."""
+    def teacher_command(self, index: int = 0, resume: bool | None = None) -> list[str]:
+        """Teacher `index` of the job's; with several, a client of the router (its runs: every N-th).
+        `resume`: continue its runs from the out directory (default: as the launch was asked)."""
         self.out.mkdir(parents=True, exist_ok=True)
         job_file = self.out / "job.json"
-        if self.resume and job_file.exists():
+        if (self.resume if resume is None else resume) and job_file.exists():
             recorded = JobConfig.from_dict(json.loads(job_file.read_text()))
             if recorded.runs() != self.job.runs():
                 raise SystemExit(f"--resume: {job_file} describes other runs than this job; refusing to mix them")
@@ -109,12 +115,19 @@ class Launcher:
         """The runs of this launch that teacher `index` owns."""
         return [run_id for run_id in self.specs if self.job.owner(run_id, self.teacher_count) == index]
 
+    def router_command(self) -> list[str]:
+        return _cpdrl("router", *(arg for endpoint in self.listen or [self.endpoint] for arg in ("--listen", endpoint)))
+
     def start_teachers(self) -> None:
         """The router first (with several teachers), then each teacher that owns a run of this launch."""
         if self.teacher_count > 1:
-            listen = [arg for endpoint in self.listen or [self.endpoint] for arg in ("--listen", endpoint)]
-            self.router = subprocess.Popen(_cpdrl("router", *listen))
-        self.teachers = [subprocess.Popen(self.teacher_command(k)) for k in range(self.teacher_count) if self.owned(k)]
+            self.router = self._start(self.router_command(), "the router")
+        self.teachers = {k: self._start(self.teacher_command(k), f"teacher {k}")
+                         for k in range(self.teacher_count) if self.owned(k)}
+
+    def _start(self, command: list[str], name: str) -> subprocess.Popen:
+        """A process of the job; its restart count goes with it (cpdrl.chaos seeds each life apart)."""
+        return subprocess.Popen(command, env={**os.environ, LIFE_VARIABLE: str(self.restarts[name])})
 
     def worker_command(self, spec: RunSpec) -> list[str]:
         command = [
@@ -149,18 +162,14 @@ class Launcher:
         previous = {sig: signal.signal(sig, lambda *_: interrupted.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
             while (pending or self.workers or (self.listen and self.unsettled())) and not interrupted.is_set():
-                exited = next((p for p in [*self.teachers, self.router] if p is not None and p.poll() is not None),
-                              None)
-                if exited is not None:
-                    if interrupted.wait(0.5):  # the teacher got the same Ctrl-C first
+                if not self._restart_killed_servers(interrupted):
+                    if interrupted.is_set():  # the teacher got the same Ctrl-C first
                         break
-                    what = "the router" if exited is self.router else "a teacher"
-                    print(f"cpdrl: {what} exited with code {exited.returncode}; stopping", file=sys.stderr)
                     return 1
                 while pending and len(self.workers) < self.job.workers:
                     run_id = pending.popleft()
                     self.started[run_id] = time.monotonic()
-                    self.workers[run_id] = subprocess.Popen(self.worker_command(self.specs[run_id]))
+                    self.workers[run_id] = self._start(self.worker_command(self.specs[run_id]), run_id)
                 self._reap_workers(interrupted)
                 while not statuses.empty():
                     try:
@@ -192,6 +201,32 @@ class Launcher:
             session.close()
             self.stop()
 
+    def _restart_killed_servers(self, interrupted: threading.Event) -> bool:
+        """Start again each teacher (with --resume) and the router if killed by a signal; False when one
+        exited by itself, or was killed MAX_RESTARTS + 1 times, or a Ctrl-C came: the job stops."""
+        servers = {f"teacher {k}": process for k, process in self.teachers.items()}
+        if self.router is not None:
+            servers["the router"] = self.router
+        for name, process in servers.items():
+            code = process.poll()
+            if code is None:
+                continue
+            if interrupted.wait(0.5):  # a Ctrl-C reaches the teacher too, maybe first
+                return False
+            if code >= 0 or self.restarts[name] >= MAX_RESTARTS:
+                why = f"exited with code {code}" if code >= 0 else f"was killed {MAX_RESTARTS + 1} times"
+                print(f"cpdrl: {name} {why}; stopping", file=sys.stderr)
+                return False
+            self.restarts[name] += 1
+            if name == "the router":
+                print(f"cpdrl: the router was killed (signal {-code}); starting it again", file=sys.stderr)
+                self.router = self._start(self.router_command(), name)
+            else:
+                index = int(name.split()[1])
+                print(f"cpdrl: {name} was killed (signal {-code}); starting it again with --resume", file=sys.stderr)
+                self.teachers[index] = self._start(self.teacher_command(index, resume=True), name)
+        return True
+
     def _reap_workers(self, interrupted: threading.Event) -> None:
         """Record finished runs and restart dead workers; give a run up when its worker is refused
         (e.g. the run failed on the teacher) or has died too often."""
@@ -212,7 +247,7 @@ class Launcher:
             elif self.restarts[run_id] < MAX_RESTARTS:
                 self.restarts[run_id] += 1
                 print(f"cpdrl: worker of {run_id} exited with {code}; starting a new one")
-                self.workers[run_id] = subprocess.Popen(self.worker_command(self.specs[run_id]))
+                self.workers[run_id] = self._start(self.worker_command(self.specs[run_id]), run_id)
             else:
                 self.failed[run_id] = f"its worker failed {MAX_RESTARTS + 1} times"
                 print(f"cpdrl: {run_id}: {self.failed[run_id]}; giving it up, the other runs go on", file=sys.stderr)
@@ -271,10 +306,10 @@ class Launcher:
             process.terminate()
         for process in self.workers.values():
             _wait(process)
-        for process in self.teachers:
+        for process in self.teachers.values():
             if process.poll() is None:
                 process.send_signal(signal.SIGTERM)
-        for process in self.teachers:
+        for process in self.teachers.values():
             _wait(process)
         if self.router is not None and self.router.poll() is None:
             self.router.send_signal(signal.SIGTERM)

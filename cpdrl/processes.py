@@ -11,6 +11,7 @@ from pathlib import Path
 
 import zenoh
 
+from cpdrl.chaos import Chaos, CrashingEnv, TeacherFaults
 from cpdrl.config import JobConfig
 from cpdrl.connecting import open_waiting
 from cpdrl.threads import one_compute_thread
@@ -38,6 +39,7 @@ def serve_teacher(
     from teacher_service.service import TeacherService
 
     one_compute_thread()
+    chaos = Chaos.from_environment()
     routed = bool(connect) and not listen and not config_file  # the command line says so, not the job
     if not routed:
         listen, connect = listen or job.network.listen, connect or job.network.connect
@@ -50,8 +52,9 @@ def serve_teacher(
     out.mkdir(parents=True, exist_ok=True)
     if not resume:
         (out / "job.json").write_text(json.dumps(job.to_dict(), indent=2, sort_keys=True))
+    faults = {"fault_point": TeacherFaults(chaos, teacher_id)} if chaos else {}
     service = TeacherService(specs, job.namespace, out, session, resume=resume, teacher_id=teacher_id,
-                             foreign=foreign)
+                             foreign=foreign, **faults)
     print(f"cpdrl: teacher serving {len(specs)} runs on {', '.join(listen or connect)} "
           f"(teacher {teacher_id}: {' '.join(spec.run_id for spec in specs)})", flush=True)
     try:
@@ -77,8 +80,10 @@ def serve_worker(
     from student_worker.worker import StudentWorker
 
     one_compute_thread()
+    chaos = Chaos.from_environment()
     session = open_client(connect, config_file, lease_ms, connect_timeout_s, f"cpdrl worker {run_id}")
-    worker = StudentWorker(session, namespace, run_id, preset, Path(out), worker_id=worker_id, lease_id=lease_id)
+    worker = StudentWorker(session, namespace, run_id, preset, Path(out), worker_id=worker_id, lease_id=lease_id,
+                           wrap_env=(lambda env: CrashingEnv(env, chaos, run_id)) if chaos else None)
     try:
         worker.run()
     finally:

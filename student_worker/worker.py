@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Callable
 from pathlib import Path
 
+import gymnasium as gym
 import zenoh
 
 from protocol.runspec import RunSpec, config_hash
@@ -30,7 +32,9 @@ class StudentWorker:
     def __init__(
         self, session: zenoh.Session, namespace: str, run_id: str, preset: str, out_dir: Path,
         worker_id: str | None = None, join_timeout_s: float = 120.0, lease_id: str = "",
+        wrap_env: Callable[[gym.Env], gym.Env] | None = None,
     ) -> None:
+        """`wrap_env`: a wrapper of the preset's env under the teacher's contexts (cpdrl.chaos's crashes)."""
         self.out_dir = Path(out_dir) / run_id / "student"
         self.connection = TeacherConnection(
             session, namespace, run_id, preset, self.out_dir, worker_id=worker_id, join_timeout_s=join_timeout_s,
@@ -39,6 +43,7 @@ class StudentWorker:
         self.worker_id = self.connection.worker_id
         self.student: Student | None = None
         self.checkpoints: LearnerCheckpoints | None = None
+        self.wrap_env = wrap_env or (lambda env: env)
 
     def join(self) -> RunSpec:
         return self.connection.join()
@@ -49,7 +54,8 @@ class StudentWorker:
         spec = self.join()
         self.checkpoints = LearnerCheckpoints(self.out_dir, config_hash(spec.to_config()), self.worker_id)
         self.student = Student(
-            spec.resolved_preset(), spec.seed, lambda env: TeacherContexts(env, connection=self.connection),
+            spec.resolved_preset(), spec.seed,
+            lambda env: TeacherContexts(self.wrap_env(env), connection=self.connection),
             self.on_evaluation, total_epochs=spec.epochs, signals=self.connection.session.signals,
             policy=self.connection.session.needs_policy,
         )

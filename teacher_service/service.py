@@ -128,9 +128,13 @@ class TeacherService:
         self, specs: list[RunSpec], namespace: str, out_dir: Path, session: zenoh.Session,
         status_period: float = 1.0, resume: bool = False, lease_offer_s: float = OFFER_S,
         lease_grace_s: float = GRACE_S, teacher_id: str = DEFAULT_TEACHER, foreign: Collection[str] = (),
+        fault_point: Callable[[str], None] = lambda phase: None,
     ) -> None:
         """`specs`: the runs this teacher owns. `teacher_id` names it among the job's teachers (its lease
-        key); `foreign`: the job's runs that other teachers own, whose messages it leaves to them."""
+        key); `foreign`: the job's runs that other teachers own, whose messages it leaves to them.
+        `fault_point`: called with "applied" for each applied episode, "staged" once a turn's log records
+        are written and "durable" once they are fsynced, before any is acknowledged (cpdrl.chaos crashes
+        the process there; nothing else uses it)."""
         ids = [s.run_id for s in specs]
         if len(set(ids)) != len(ids):
             raise ValueError(f"run ids must be unique: {ids}")
@@ -139,6 +143,7 @@ class TeacherService:
         self.inbox: queue.Queue[tuple[str, Any, Any]] = queue.Queue()
         self.rejections: Counter[str] = Counter()
         self.status_period = status_period
+        self.fault_point = fault_point
         self._syncs = ThreadPoolExecutor(SYNC_THREADS, thread_name_prefix="cpdrl-fsync")
         # A run of a resumed job that never started has nothing to resume: it starts fresh.
         started = {s.run_id for s in specs if (Path(out_dir) / s.run_id / "config.json").exists()}
@@ -246,10 +251,14 @@ class TeacherService:
                 self._fail(run, error)
         outcomes.clear()
         logs = [run for run, outcome in staged if outcome.log_records]
+        if logs:
+            self.fault_point("staged")
         if len(logs) > 1:
             failures = list(self._syncs.map(_sync_error, logs))
         else:
             failures = [_sync_error(run) for run in logs]
+        if logs:
+            self.fault_point("durable")
         failed = {run.session.spec.run_id: error for run, error in zip(logs, failures) if error is not None}
         for run, outcome in staged:
             try:
@@ -295,7 +304,10 @@ class TeacherService:
     def _episode(self, run: HostedRun, parsed: ParsedKey, payload: bytes) -> Outcome:
         message = from_bytes(payload, "episode", run.limits)
         _check_run_id(message.run_id, parsed.run_id)
-        return run.session.receive_episode(message, payload)
+        outcome = run.session.receive_episode(message, payload)
+        for _ in outcome.log_records:
+            self.fault_point("applied")
+        return outcome
 
     def _evaluation(self, run: HostedRun, parsed: ParsedKey, payload: bytes) -> Outcome:
         message = from_bytes(payload, "evaluation", run.limits)
