@@ -8,7 +8,8 @@ A crash is a SIGKILL of the process itself (no clean-up, no flush: as an OOM kil
 the process would be), announced first by one line on stderr, `cpdrl chaos: <role> <name> crashes
 <where>`, which the bench counts. Each process draws from its own stream, seeded by the chaos seed,
 its role and name, and its life (CPDRL_CHAOS_LIFE: how many times the launcher has started it again),
-so a restarted process does not crash at the very step its predecessor did.
+so a restarted process does not crash at the very step its predecessor did. (Only `cpdrl run` and
+`cpdrl sweep` count lives; a pulling worker's children all draw as life 0.)
 """
 from __future__ import annotations
 

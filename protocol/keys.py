@@ -96,13 +96,16 @@ class RunKeys:
     def alive_teacher(self) -> str:
         return f"{self.prefix}/alive/teacher"
 
-    def alive_worker(self, worker_id: str) -> str:
-        return f"{self.prefix}/alive/worker/{check_name(worker_id, 'worker_id')}"
+    def alive_worker(self, worker_id: str, life: str) -> str:
+        """A worker process's liveliness token, one key per life (its Hello's `life`): Zenoh reports a key's
+        tokens as one, gone only when the last is, so a token another peer holds on a worker's key, or
+        one an earlier life left, must never be on the key the teacher watches."""
+        return f"{self.prefix}/alive/worker/{check_name(worker_id, 'worker_id')}/{check_name(life, 'life')}"
 
     @property
     def alive_workers(self) -> str:
         """Wildcard over the liveliness tokens of this run's workers."""
-        return f"{self.prefix}/alive/worker/*"
+        return f"{self.prefix}/alive/worker/*/*"
 
 
 @dataclass(frozen=True)
@@ -140,7 +143,7 @@ class NamespaceKeys:
 
     @property
     def alive_workers(self) -> str:
-        return f"{self.prefix}/*/alive/worker/*"
+        return f"{self.prefix}/*/alive/worker/*/*"
 
     @property
     def checkpoint_put(self) -> str:
@@ -168,10 +171,12 @@ class ParsedKey:
     run_id: str
     channel: str  # hello, contexts, episodes, acks, eval, status, alive/teacher, alive/worker, checkpoint/put|get
     worker_id: str | None = None
+    life: str | None = None  # alive/worker only: the worker process's life
 
 
+# The names after each channel: none, the worker id, or the worker id and its life.
 _CHANNELS = {"hello": 0, "episodes": 0, "eval": 0, "status": 0, "contexts": 1, "acks": 1,
-             "alive/teacher": 0, "alive/worker": 1, "checkpoint/put": 0, "checkpoint/get": 0}
+             "alive/teacher": 0, "alive/worker": 2, "checkpoint/put": 0, "checkpoint/get": 0}
 
 
 def parse_key(key: str) -> ParsedKey:
@@ -185,5 +190,6 @@ def parse_key(key: str) -> ParsedKey:
         channel = "/".join(rest[:length])
         if channel in _CHANNELS and len(rest) == length + _CHANNELS[channel]:
             worker_id = check_name(rest[length], "key.worker_id") if _CHANNELS[channel] else None
-            return ParsedKey(namespace, run_id, channel, worker_id)
+            life = check_name(rest[length + 1], "key.life") if _CHANNELS[channel] == 2 else None
+            return ParsedKey(namespace, run_id, channel, worker_id, life)
     raise ProtocolError("key", f"unknown channel in {str(key)[:120]!r}", "bad_key")

@@ -29,7 +29,7 @@ __all__ = [
     "MAX_CHECKPOINT_BYTES",
 ]
 
-PROTOCOL_VERSION = 5
+PROTOCOL_VERSION = 6
 SMALL_MESSAGE_BYTES = 64 * 1024
 MAX_TEXT_LEN = 256
 MAX_SIGNALS = 4  # learner signals per episode (e.g. PLR's value estimates), each one float per step
@@ -382,13 +382,16 @@ def _version() -> Any:
 
 @dataclass(eq=False)
 class Hello:
-    """Worker -> teacher (query payload on `hello`): a worker asks to serve a run; `lease_id` confirms
-    the lease a pulling worker was offered for it ("" for a worker started for this run)."""
+    """Worker -> teacher (query payload on `hello`): a worker asks to serve a run; `life` names this
+    process of the worker (random, new at each start): its liveliness token is alive/worker/<id>/<life>;
+    `lease_id` confirms the lease a pulling worker was offered for it ("" for a worker started for
+    this run)."""
 
     kind: ClassVar[str] = "hello"
     worker_id: str = _f(Name())
     run_id: str = _f(Name())
     preset: str = _f(Name())
+    life: str = _f(Name())
     lease_id: str = _f(OptionalName(), "")
     version: int = _version()
 

@@ -96,7 +96,9 @@ class TeacherConnection:
                                                     history=True),
             session.declare_subscriber(self.keys.status, lambda s: put(("status", s.payload.to_bytes()))),
         ]
-        self.token: Any = None  # declared by the first join, once no other process holds this worker id
+        # This life's token: the teacher counts the worker alive while it stands (and refuses another
+        # life of the same worker id meanwhile).
+        self.token = session.liveliness().declare_token(self.keys.alive_worker(self.worker_id, self.session.life))
         self.episodes = session.declare_publisher(self.keys.episodes, congestion_control=BLOCK, reliability=RELIABLE)
         self.evaluations = session.declare_publisher(self.keys.eval, congestion_control=BLOCK, reliability=RELIABLE)
 
@@ -105,8 +107,6 @@ class TeacherConnection:
     def join(self) -> RunSpec:
         """Say Hello until the teacher answers; only a `busy` refusal is worth asking again."""
         deadline = time.monotonic() + self.join_timeout_s
-        if self.token is None:
-            self._claim_worker_id(deadline)
         last_reason = "no teacher answered"
         while time.monotonic() < deadline:
             answered, sends = say_hello(self.zenoh, self.keys, self.session, self.limits, self.lease_id)
@@ -115,24 +115,10 @@ class TeacherConnection:
                 log.info("joined run %s as %s", self.keys.run_id, self.worker_id)
                 self.spec = RunSpec.from_config(self.session.config)
                 return self.spec
-            if answered:
-                last_reason = "the run's previous worker is still live"  # its token may not have gone yet
+            if answered:  # busy: the run's previous worker, or this id's previous life, is still live
+                last_reason = self.session.last_refusal
             time.sleep(0.5)
         raise TimeoutError(f"could not join run {self.keys.run_id} within {self.join_timeout_s:.0f} s: {last_reason}")
-
-    def _claim_worker_id(self, deadline: float) -> None:
-        """Declare this worker's token once no live one is on its key. Two learners under one worker id
-        would share its sequence numbers and contexts, and the teacher would drop half their episodes
-        as repeats; a restarted worker waits here until its predecessor's token has gone (its lease)."""
-        key = self.keys.alive_worker(self.worker_id)
-        while any(reply.ok is not None for reply in self.zenoh.liveliness().get(key, timeout=HELLO_TIMEOUT_S)):
-            if time.monotonic() > deadline:
-                raise TimeoutError(
-                    f"worker id {self.worker_id} of run {self.keys.run_id} is held by a live process: "
-                    "give each learner its own worker id, or stop the other one"
-                )
-            time.sleep(0.5)
-        self.token = self.zenoh.liveliness().declare_token(key)
 
     def restore_spool(self) -> int:
         """After a crash: send again the spooled episodes the teacher has not acknowledged."""
@@ -272,7 +258,6 @@ class TeacherConnection:
             self.spool.remove(seq)
 
     def close(self) -> None:
-        if self.token is not None:
-            self.token.undeclare()
+        self.token.undeclare()
         for handle in self._handles:
             handle.undeclare()

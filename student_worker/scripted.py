@@ -75,10 +75,11 @@ class ScriptedStudent:
                 self._handles.append(session.declare_subscriber(
                     key, lambda s, r=run_id, c=channel: self.inbox.put((r, c, s.payload.to_bytes()))
                 ))
-            self._handles.append(session.liveliness().declare_token(keys.alive_worker(worker_id)))
+            self._handles.append(session.liveliness().declare_token(
+                keys.alive_worker(worker_id, self.sessions[run_id].life)))
             self.publishers[run_id] = session.declare_publisher(keys.episodes, congestion_control=BLOCK,
                                                                 reliability=RELIABLE)
-        self.limit = 0  # episodes per run that serve() answers
+        self.last_seq: dict[str, int] = {}  # per run, the seq up to which serve() answers
 
     def join(self, timeout_s: float = 30.0) -> None:
         for run_id, keys in self.keys.items():
@@ -90,10 +91,12 @@ class ScriptedStudent:
                 time.sleep(0.2)
 
     def serve(self, episodes_per_run: int, timeout_s: float = 60.0) -> None:
-        """Answer contexts until each run has had `episodes_per_run` episodes acknowledged."""
-        self.limit = episodes_per_run
+        """Answer contexts until each run has had `episodes_per_run` more episodes acknowledged (numbered
+        on from the Welcome's last acknowledged seq, so a worker id's new life goes on after its old one)."""
+        self.last_seq = {run_id: session.seq + episodes_per_run for run_id, session in self.sessions.items()}
+        wanted = {run_id: len(acked) + episodes_per_run for run_id, acked in self.acked.items()}
         deadline = time.monotonic() + timeout_s
-        while any(len(a) < episodes_per_run for a in self.acked.values()):
+        while any(len(acked) < wanted[run_id] for run_id, acked in self.acked.items()):
             if time.monotonic() > deadline:
                 raise TimeoutError(f"acknowledged so far: { {r: len(a) for r, a in self.acked.items()} }")
             try:
@@ -116,7 +119,7 @@ class ScriptedStudent:
         if batch.run_id != run_id:
             self.foreign.append(batch.run_id)
         session.receive_contexts(batch)
-        while session.seq < self.limit and (context := session.next_context()) is not None:
+        while session.seq < self.last_seq.get(run_id, 0) and (context := session.next_context()) is not None:
             self.received[run_id].append((session.current.context_id, context.copy()))
             episode = synthetic_episode(
                 context, self.preset.state_dim, self.preset.action_dim, self.episode_length, self.rng

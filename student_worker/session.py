@@ -7,6 +7,7 @@ returned `Sends` name and keeps the spool; the in-memory delivery tests drive it
 """
 from __future__ import annotations
 
+import secrets
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -72,9 +73,13 @@ class _Unacked:
 
 
 class StudentSession:
-    def __init__(self, run_id: str, worker_id: str, preset: str, resend_after_s: float = RESEND_AFTER_S) -> None:
+    def __init__(self, run_id: str, worker_id: str, preset: str, resend_after_s: float = RESEND_AFTER_S,
+                 life: str | None = None) -> None:
+        """`life`: this process's life under the worker id (Hello.life; default a fresh random one)."""
         self.run_id = run_id
         self.worker_id = worker_id
+        self.life = life or secrets.token_hex(8)
+        self.last_refusal = ""  # the reason of the teacher's last `busy`, for a join that times out
         self.preset = preset
         self.limits = limits_for(get_preset(preset))  # to read back its own spooled episodes
         self.resend_after_s = resend_after_s
@@ -95,7 +100,7 @@ class StudentSession:
     # -- joining ---------------------------------------------------------------------------------
 
     def hello(self) -> Hello:
-        return Hello(self.worker_id, self.run_id, self.preset)
+        return Hello(self.worker_id, self.run_id, self.preset, self.life)
 
     def welcome(self, welcome: Welcome, now: float) -> Sends | None:
         """Joined: what to send again (everything unacknowledged, after a rejoin). None: ask again
@@ -104,6 +109,7 @@ class StudentSession:
             raise ProtocolError("welcome.run_id", f"{welcome.run_id!r} is not run {self.run_id!r}")
         if not welcome.accepted:
             if welcome.refusal in RETRYABLE_REFUSALS:
+                self.last_refusal = welcome.reason
                 return None
             raise WorkerRefused(welcome.refusal,
                                 f"teacher refused run {self.run_id} ({welcome.refusal}): {welcome.reason}")

@@ -60,6 +60,8 @@ class HostedRun:
         self.status_publisher = session.declare_publisher(self.keys.status)
         self.publishers: dict[str, Any] = {}
         self.failed = ""  # why this run stopped on this teacher ("" while it runs)
+        self.lives: dict[str, str] = {}  # worker id -> the life of its last accepted Hello
+        self.tokens: set[tuple[str, str]] = set()  # (worker id, life) of the worker tokens now on this run's keys
         self.last_status: Status | None = None
 
     def resume(self) -> int:
@@ -315,11 +317,19 @@ class TeacherService:
         return run.session.receive_evaluation(message)
 
     def _alive(self, run: HostedRun, parsed: ParsedKey, kind: zenoh.SampleKind) -> None:
-        """A worker's token went: ask whether one is on its key now, without waiting in this loop (the
-        answer comes back through the inbox as `alive_checked`)."""
-        if kind != zenoh.SampleKind.DELETE or not parsed.worker_id:
+        """A worker token came or went. Only the token of a worker's joined life counts: one on any
+        other life's key (another peer's, or an earlier life's) neither keeps the worker alive nor
+        declares it gone. When the joined life's token goes, ask whether one is on its key now, without
+        waiting in this loop (the answer comes back through the inbox as `alive_checked`)."""
+        token = (parsed.worker_id, parsed.life)
+        if kind != zenoh.SampleKind.DELETE:
+            run.tokens.add(token)
             return
-        key = run.keys.alive_worker(parsed.worker_id)
+        run.tokens.discard(token)
+        if run.lives.get(parsed.worker_id) != parsed.life:
+            run.session.counts["stray_tokens_gone"] += 1
+            return
+        key = run.keys.alive_worker(parsed.worker_id, parsed.life)
         replies: list[bool] = []
         self.zenoh.liveliness().get(key, zenoh.handlers.Callback(
             lambda reply: replies.append(reply.ok is not None),
@@ -327,6 +337,8 @@ class TeacherService:
         ), timeout=ALIVE_QUERY_S)
 
     def _alive_checked(self, run: HostedRun, parsed: ParsedKey, still_alive: bool) -> None:
+        if run.lives.get(parsed.worker_id) != parsed.life:
+            return  # the worker joined again, as a new life, meanwhile
         if still_alive:
             # The loss of an old connection, reported after the worker reconnected and joined
             # again (seen after a teacher stalled past its lease): the worker is still here.
@@ -372,6 +384,12 @@ class TeacherService:
         now = time.monotonic()
         refused = self.leases.check_join(hello.run_id, hello.worker_id, hello.lease_id, now)
         self._lease_events()
+        held_by = run.lives.get(hello.worker_id)
+        if refused is None and held_by not in (None, hello.life) and (hello.worker_id, held_by) in run.tokens:
+            # Two learners under one worker id would share its seqs and contexts (half their episodes
+            # dropped as repeats): a restarted worker's new life waits for its predecessor's token to go.
+            refused = ("busy", f"worker id {hello.worker_id} of run {hello.run_id} is held by another live "
+                               "process: give each learner its own worker id, or stop the other one")
         if run.failed:  # given up just now (its last lease ran out unreported, one release too many)
             raise ProtocolError("run_id", f"run {hello.run_id} failed on the teacher ({run.failed})", "run_failed")
         if refused is not None:
@@ -381,6 +399,7 @@ class TeacherService:
             outcome = run.session.join(hello.worker_id, hello.preset)
             if outcome.welcome.accepted:
                 self.leases.joined(hello.run_id, hello.worker_id, hello.lease_id, now)
+                run.lives[hello.worker_id] = hello.life
         with query:
             query.reply(query.key_expr, to_bytes(outcome.welcome))
         if not outcome.welcome.accepted:

@@ -51,19 +51,26 @@ def test_one_wrapper_per_run_no_fork_and_final_refusals(tmp_path, monkeypatch):
 
 def test_a_second_process_under_the_same_worker_id_waits_and_then_says_why(tmp_path):
     """Two learners under one worker id would share its seqs and contexts (the teacher drops half their
-    episodes as repeats): the second one waits for the first one's token to go, as a restart does."""
+    episodes as repeats): the teacher refuses a second life of the id while the first one's token stands,
+    as it does a restarted worker until its predecessor's token has gone. A token another peer holds on
+    the id's key, under a life of its own, blocks nothing."""
     job = tiny_job(tmp_path, methods=["currot"])
     run_id = job.runs()[0].run_id
     endpoint = free_endpoint()
     with teacher_process(job, endpoint, tmp_path), client_session(endpoint) as other:
-        token = other.liveliness().declare_token(RunKeys(job.namespace, run_id).alive_worker("learner-1"))
-        with pytest.raises(TimeoutError, match="worker id learner-1 .* is held by a live process"):
-            TeacherContexts(gym.make("cpdrl/PointMass-v0"), run_id=run_id, connect=endpoint, namespace=job.namespace,
-                            out=tmp_path / "client", worker_id="learner-1", join_timeout_s=3)
-        token.undeclare()
-        env = TeacherContexts(gym.make("cpdrl/PointMass-v0"), run_id=run_id, connect=endpoint, namespace=job.namespace,
-                              out=tmp_path / "client", worker_id="learner-1", join_timeout_s=10)
-        env.close()
+        stray = other.liveliness().declare_token(RunKeys(job.namespace, run_id).alive_worker("learner-1", "0"))
+        first = TeacherContexts(gym.make("cpdrl/PointMass-v0"), run_id=run_id, connect=endpoint,
+                                namespace=job.namespace, out=tmp_path / "client", worker_id="learner-1",
+                                join_timeout_s=10)
+        second = TeacherConnection(other, job.namespace, run_id, "point_mass", tmp_path / "second",
+                                   worker_id="learner-1", join_timeout_s=3)
+        with pytest.raises(TimeoutError, match=f"worker id learner-1 of run {run_id} is held by another live process"):
+            second.join()
+        first.close()
+        second.join_timeout_s = 10
+        assert second.join().run_id == run_id
+        second.close()
+        stray.undeclare()
 
 
 def test_episodes_and_an_evaluation_reach_the_run_directory(tmp_path):

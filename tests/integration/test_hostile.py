@@ -34,7 +34,7 @@ def hostile_payloads(run_id: str) -> dict[str, list[bytes]]:
     episode = valid_episode(run_id)
     evaluation = decode(to_bytes(EvaluationMessage(run_id, "intruder", 0, 0, np.zeros(3), np.zeros(3),
                                                    np.zeros(3, bool))), 10**6)
-    hello = decode(to_bytes(Hello("intruder", run_id, "point_mass")), 10**6)
+    hello = decode(to_bytes(Hello("intruder", run_id, "point_mass", "1f")), 10**6)
     common = [b"", b"\x00garbage\xff" * 7, np.random.default_rng(1).bytes(3000), b"\x81\xa4kind"]
     return {
         "episodes": common + [
@@ -91,7 +91,7 @@ def test_hostile_messages_change_nothing_and_are_counted(tmp_path):
             for payload in payloads[channel]:
                 session.put(getattr(keys, channel), payload)
         session.put(f"cpdrl/{job.namespace}/no-such-run/episodes", b"x")
-        token = session.liveliness().declare_token(keys.alive_worker("ghost"))
+        token = session.liveliness().declare_token(keys.alive_worker("ghost", "1f"))
         token.undeclare()
         time.sleep(1.0)
         after = latest_status(time.monotonic())

@@ -63,7 +63,8 @@ def probe() -> None:
     """`python -c 'from tests.integration.test_security import probe; probe()' REQUEST_JSON`.
 
     Opens a client session (failing after 5 s instead of waiting forever as workers do), then: listens on
-    `listen` keys, tries to join and serve each run of `join`, publishes `forge` episodes, lingers, and
+    `listen` keys, declares liveliness tokens on `tokens`, after `peek_after_s` asks which worker tokens
+    `peek` matches, tries to join and serve each run of `join`, publishes `forge` episodes, lingers, and
     prints what happened as one JSON line."""
     from protocol.keys import RunKeys
     from protocol.zenoh_config import build_config, open_session
@@ -84,7 +85,12 @@ def probe() -> None:
     heard: list[str] = []
     listeners = [session.declare_subscriber(key, lambda s: heard.append(str(s.key_expr)))
                  for key in request.get("listen", [])]
+    listeners += [session.liveliness().declare_token(key) for key in request.get("tokens", [])]
     try:
+        if "peek" in request:
+            time.sleep(request.get("peek_after_s", 0.0))
+            report["peeked"] = sorted(str(reply.ok.key_expr) for reply in
+                                      session.liveliness().get(request["peek"], timeout=3.0) if reply.ok is not None)
         for run_id in request.get("join", []):
             student = ScriptedStudent(session, request["namespace"], [run_id], PRESET,
                                       request.get("worker_id", "probe"))
@@ -324,6 +330,40 @@ def test_authorised_workers_serve_their_own_run_and_hear_nothing_of_the_other(ac
         records = t.records(run_id)[before[run_id]:]
         assert sorted(r.seq for r in records) == list(range(30)) and {r.worker_id for r in records} == {worker}
         assert {r.run_id for r in records} == {run_id}
+
+
+@pytest.mark.slow
+def test_an_authorised_peers_stray_tokens_neither_keep_a_dead_worker_alive_nor_block_its_rejoin(acl_teacher, pki):
+    """Worker-1's certificate, used by another process (on another host) than the worker: its tokens on the
+    worker's key, under lives of its own, do not hide the worker's death from the teacher or stop the
+    worker's next life from joining; and the ACL does not let it read the live worker's token (its life),
+    which would let it copy that token and keep the dead worker alive (tests/integration/test_stray_tokens.py
+    shows that copy under the ACL-less recipe)."""
+    t = acl_teacher
+    run_1 = t.runs[0]
+    config = worker_config(t, pki["good"], "worker-1")
+    workers = f"cpdrl/{t.namespace}/{run_1}/alive/worker"
+    log = t.out / "teacher.log"
+
+    def losses() -> int:
+        return log.read_text().count(f"run {run_1}: worker mortal gone; its contexts are taken back")
+
+    before = losses()
+    stray = t.start("worker2", config, tokens=[f"{workers}/mortal/0", f"{workers}/mortal/stray"],
+                    peek=f"{workers}/**", peek_after_s=6.0, linger_s=40.0)
+    victim = t.start("worker1", config, worker_id="mortal", join=[run_1], episodes=10, linger_s=10.0)
+    assert Teacher.finish(victim)["acked"][run_1] == 10
+    deadline = time.monotonic() + 15
+    while losses() == before:
+        assert time.monotonic() < deadline, "the victim's death was not noticed: " + log.read_text()[-2000:]
+        time.sleep(0.2)
+    again = Teacher.finish(t.start("worker1", config, worker_id="mortal", join=[run_1], episodes=10))
+    assert again["welcomed"] == {run_1: True} and again["acked"][run_1] == 10, again
+    report = Teacher.finish(stray)
+    own = {f"{workers}/mortal/0", f"{workers}/mortal/stray"}
+    assert report["opened"] and set(report["peeked"]) <= own, report  # the victim was live when it looked
+    records = t.records(run_1)
+    assert [r.seq for r in records if r.worker_id == "mortal"] == list(range(20))
 
 
 @pytest.mark.slow

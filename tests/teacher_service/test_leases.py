@@ -198,7 +198,8 @@ def test_each_teachers_lease_key_is_its_own_and_meets_no_run_key():
                      keys.checkpoint_get, run.hello, run.episodes, run.eval, run.status, run.alive_teacher,
                      run.checkpoint_put, run.alive_workers):
         assert not zenoh.KeyExpr(wildcard).intersects(zenoh.KeyExpr(keys.lease("t0"))), wildcard
-    for token in (run.alive_teacher, run.alive_worker("t0")):  # the teachers' liveliness query sees no run's token
+    # the teachers' liveliness query sees no run's token
+    for token in (run.alive_teacher, run.alive_worker("t0", "1f")):
         assert not zenoh.KeyExpr(keys.leases).intersects(zenoh.KeyExpr(token)), token
     with pytest.raises(ProtocolError):
         parse_key(keys.lease())  # no run handler ever sees it
@@ -232,14 +233,15 @@ def test_the_service_offers_confirms_and_marks_a_finished_run(tmp_path: Path):
                   for i in range(3)]
         assert [o.run_id for o in offers] == ["pm-1", "pm-2", ""] and offers[2].refusal == "nothing_waiting"
         lease = offers[0].lease_id
-        assert answer(service, "hello", keys.hello, Hello("c9", "pm-1", "point_mass", lease_id="x-1"),
+        assert answer(service, "hello", keys.hello, Hello("c9", "pm-1", "point_mass", "1f", lease_id="x-1"),
                       "welcome").refusal == "lease_expired"  # pm-1 is offered under another lease
-        assert answer(service, "hello", keys.hello, Hello("c9", "pm-1", "point_mass"), "welcome").refusal == "busy"
-        assert answer(service, "hello", keys.hello, Hello("c1", "pm-1", "point_mass", lease_id=lease),
+        unleased = Hello("c9", "pm-1", "point_mass", "1f")
+        assert answer(service, "hello", keys.hello, unleased, "welcome").refusal == "busy"
+        assert answer(service, "hello", keys.hello, Hello("c1", "pm-1", "point_mass", "2e", lease_id=lease),
                       "welcome").accepted
         assert service.runs["pm-1"].session.worker == "c1"
         # The child trains, finishes, its token goes, and its puller reports it finished.
-        service.inbox.put(("alive", keys.alive_worker("c1"), zenoh.SampleKind.DELETE))
+        service.inbox.put(("alive", keys.alive_worker("c1", "2e"), zenoh.SampleKind.DELETE))
         service.step(timeout=1.0)
         report = LeaseRequest("w0", ["point_mass"], ended_lease=lease, ended="finished")
         assert answer(service, "lease", lease_key, report, "lease_offer").refusal == "nothing_waiting"  # pm-2: w1's

@@ -5,6 +5,8 @@ episode applied in memory but not yet in the log, a teacher dying before its com
 """
 from __future__ import annotations
 
+import zenoh
+
 from protocol.episode import Episode
 from protocol.keys import RunKeys
 from protocol.messages import EpisodeMessage, Hello, from_bytes, limits_for, to_bytes
@@ -27,18 +29,56 @@ def test_a_welcome_counts_only_episodes_already_durable(tmp_path):
         def logged() -> int:  # how many episodes the log held when a Hello was answered
             return sum(1 for _ in EpisodeLog.read(log))
 
-        first = Query(to_bytes(Hello("w1", spec.run_id, "point_mass")), keys.hello, logged)
+        first = Query(to_bytes(Hello("w1", spec.run_id, "point_mass", "1f")), keys.hello, logged)
         service.inbox.put(("hello", keys.hello, first))
         service.step(timeout=1.0)
         dealt = service.runs[spec.run_id].session.outstanding[0]
         episode: Episode = synthetic_episode(dealt.context, 4, 2, 3, None)
         message = EpisodeMessage.from_episode(spec.run_id, "w1", 0, dealt.context_id, dealt.version, episode)
-        again = Query(to_bytes(Hello("w1", spec.run_id, "point_mass")), keys.hello, logged)
+        again = Query(to_bytes(Hello("w1", spec.run_id, "point_mass", "1f")), keys.hello, logged)
         service.inbox.put(("episode", keys.episodes, to_bytes(message)))
         service.inbox.put(("hello", keys.hello, again))  # drained in the same turn as the episode
         service.step(timeout=1.0)
         (payload,), (held,) = again.answers, again.notes
         assert from_bytes(payload, "welcome", limits).last_acked_seq == 0 and held == 1
+    finally:
+        service.close()
+        session.close()
+
+
+def test_only_the_joined_lifes_token_decides_whether_a_worker_is_alive(tmp_path):
+    """Worker tokens of other lives (another peer's, an earlier process's) neither declare the worker gone
+    nor keep it alive; a second life of the worker id is refused `busy` while the joined life's token
+    stands, and joins once it has gone."""
+    spec = RunSpec(run_id="pm-1", preset="point_mass", method="random", seed=1, epochs=1)
+    keys, limits = RunKeys("ns", spec.run_id), limits_for(spec.resolved_preset())
+    session = open_session(build_config("teacher", listen=[free_endpoint()]))
+    service = TeacherService([spec], "ns", tmp_path, session)
+    run = service.runs[spec.run_id]
+
+    def hello(life: str):
+        query = Query(to_bytes(Hello("w1", spec.run_id, "point_mass", life)), keys.hello)
+        service.inbox.put(("hello", keys.hello, query))
+        service.step(timeout=1.0)
+        (payload,) = query.answers
+        return from_bytes(payload, "welcome", limits)
+
+    def token(life: str, kind: zenoh.SampleKind) -> None:
+        service.inbox.put(("alive", keys.alive_worker("w1", life), kind))
+        service.step(timeout=1.0)
+
+    try:
+        token("aa", zenoh.SampleKind.PUT)
+        assert hello("aa").accepted and run.session.worker == "w1"
+        token("bb", zenoh.SampleKind.PUT)  # a stray under another life
+        token("bb", zenoh.SampleKind.DELETE)
+        assert run.session.worker == "w1" and run.session.counts["stray_tokens_gone"] == 1
+        refused = hello("cc")  # a second process under the id, while the joined life's token stands
+        assert refused.refusal == "busy" and "held by another live process" in refused.reason
+        token("aa", zenoh.SampleKind.DELETE)  # the joined life dies: no token on its key answers the check
+        service.step(timeout=5.0)  # the check's answer, through the inbox
+        assert run.session.worker is None and run.session.counts["workers_lost"] == 1
+        assert hello("cc").accepted and run.lives["w1"] == "cc"
     finally:
         service.close()
         session.close()
