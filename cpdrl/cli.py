@@ -2,14 +2,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 from dataclasses import replace
 from pathlib import Path
 
 # Only what `--help` needs (no torch, POT or SB3: they take seconds to load); the commands import the rest.
-from cpdrl.config import JobConfig, load_job
+from cpdrl.config import JobConfig, load_job, load_job_json
 from protocol.keys import DEFAULT_NAMESPACE, teacher_id
 from protocol.messages import Limits, Status, from_bytes, limits_for
 from protocol.presets import PRESETS, get_preset
@@ -82,9 +81,9 @@ def cmd_teacher(args: argparse.Namespace) -> int:
         job_file = Path(args.resume) / "job.json"
         if not job_file.exists():
             raise SystemExit(f"--resume {args.resume}: no job.json there (give the job's out directory)")
-        job = JobConfig.from_dict(json.loads(job_file.read_text()))
+        job = load_job_json(job_file)
     elif args.job_json:
-        job = JobConfig.from_dict(json.loads(Path(args.job_json).read_text()))
+        job = load_job_json(args.job_json)
     else:
         job = _job(args)
     if not 1 <= args.teachers <= MAX_TEACHERS or not 0 <= args.teacher_index < args.teachers:

@@ -5,6 +5,7 @@ ids `<preset>-<method>-s<seed>`.
 """
 from __future__ import annotations
 
+import json
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -120,6 +121,17 @@ def check_methods(methods: list[str], offered_only: bool = False) -> None:
             registered(method, offered_only)
         except ValueError as error:
             raise ValueError(f"methods: {error}") from None
+
+
+def load_job_json(path: str | Path) -> JobConfig:
+    """A job as the launcher writes it (`job.json` in the out directory); anything wrong exits with one
+    line naming the file. Test-only curricula are allowed: the tests' jobs are written so too."""
+    try:
+        return JobConfig.from_dict(json.loads(Path(path).read_text()))
+    except OSError as error:
+        raise SystemExit(f"{path}: {error.strerror}") from None
+    except (TypeError, ValueError) as error:  # json.JSONDecodeError is a ValueError
+        raise SystemExit(f"{path}: not a job as cpdrl writes it: {error}") from None
 
 
 def load_job(path: str | Path | None, overrides: dict[str, Any] | None = None) -> JobConfig:

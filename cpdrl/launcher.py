@@ -29,7 +29,7 @@ from collections import Counter, deque
 from pathlib import Path
 
 from cpdrl.chaos import LIFE_VARIABLE
-from cpdrl.config import JobConfig
+from cpdrl.config import JobConfig, load_job_json
 from cpdrl.records import export_record, has_record
 from protocol.keys import NamespaceKeys
 from protocol.messages import Status, from_bytes, limits_for
@@ -91,7 +91,7 @@ class Launcher:
         self.out.mkdir(parents=True, exist_ok=True)
         job_file = self.out / "job.json"
         if (self.resume if resume is None else resume) and job_file.exists():
-            recorded = JobConfig.from_dict(json.loads(job_file.read_text()))
+            recorded = load_job_json(job_file)
             if recorded.runs() != self.job.runs():
                 raise SystemExit(f"--resume: {job_file} describes other runs than this job; refusing to mix them")
             command = ["teacher", "--resume", str(self.out)]

@@ -53,6 +53,17 @@ def test_a_missing_job_file_is_one_line(tmp_path, command):
     assert out.stderr.splitlines() == [f"{tmp_path / 'nope.toml'}: No such file or directory"]
 
 
+@pytest.mark.parametrize("content", ["{not json", '{"preset": "point_mass", "epochs": 3, "colour": "red"}', "[1, 2]"])
+def test_an_unreadable_job_json_is_one_line_naming_the_file(tmp_path, content):
+    """What `cpdrl teacher --resume DIR` and `--job-json FILE` read (and the launcher's restarts of a teacher)."""
+    (tmp_path / "job.json").write_text(content)
+    for args in (["--resume", str(tmp_path)], ["--job-json", str(tmp_path / "job.json")]):
+        out = subprocess.run(cpdrl_command("teacher", *args), capture_output=True, text=True, cwd=ROOT, timeout=60)
+        assert out.returncode != 0 and "Traceback" not in out.stderr
+        (line,) = out.stderr.splitlines()
+        assert line.startswith(f"{tmp_path / 'job.json'}: not a job as cpdrl writes it: ")
+
+
 def test_full_is_the_presets_own_budget():
     full = {name: _job(parser().parse_args(["run", str(ROOT / "configs" / f"{name}.toml"), "--full"])).epochs
             for name in ("point_mass", "stump_tracks_trivial", "stump_tracks_infeasible")}
