@@ -10,8 +10,10 @@ from pathlib import Path
 
 POINT_MASS = "# Point Mass: our implementation against the paper"  # bench/reproduce_point_mass.py
 STUMP_TRACKS = "# BipedalWalker stump tracks (SAC): reduced-budget comparison"  # bench/reproduce_stump_tracks.py
+# bench/reproduce_sparse_goal_reaching.py
+SPARSE_GOAL_REACHING = "# Sparse Goal Reaching (SAC): reduced-budget comparison"
 PROBE = "# Disagreement probe: what each component's disagreement follows"  # bench/probe_report.py
-TITLES = (POINT_MASS, STUMP_TRACKS, PROBE)  # the order on the page
+TITLES = (POINT_MASS, STUMP_TRACKS, SPARSE_GOAL_REACHING, PROBE)  # the order on the page
 
 
 def sections(page: str) -> dict[str, str]:

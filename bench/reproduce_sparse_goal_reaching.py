@@ -1,0 +1,175 @@
+"""Sparse Goal Reaching report: the reduced-budget comparison's section of docs/RESULTS.md and its figure.
+
+    python bench/reproduce_sparse_goal_reaching.py [--out docs] [--results DIR]
+
+Reads the run records in results/sparse_goal_reaching_reduced/, made by `cpdrl sweep
+configs/sparse_goal_reaching_reduced.toml --results results/sparse_goal_reaching_reduced`, and draws the
+paper's two panels (its appendix figure "Performance comparison of curriculum methods in Sparse Goal
+Reaching"): (a) the success rate on feasible target goals, each evaluation 200 episodes of the
+stochastic policy on goals at tolerance 0.05 between the walls; (b) the median tolerance of the contexts
+dealt since the previous evaluation, as the CP-DRL repository's misc/visualize_maze_results.py takes it.
+Only this section is rewritten (bench/results_page.py).
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.ticker import EngFormatter  # noqa: E402
+from report_stats import Run, by_method, fmt, load_runs, t_interval, welch_test  # noqa: E402
+from results_page import SPARSE_GOAL_REACHING as TITLE  # noqa: E402
+from results_page import write_section  # noqa: E402
+
+from cpdrl.config import load_job  # noqa: E402
+from cpdrl.records import current_commit  # noqa: E402
+from protocol.presets import get_preset  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = "configs/sparse_goal_reaching_reduced.toml"  # as the page names it; read from ROOT
+RESULTS = Path("results/sparse_goal_reaching_reduced")
+PRESET = get_preset("sparse_goal_reaching")
+PAIRS = (("cp_drl", "currot"), ("cp_drl", "random"), ("currot", "random"))
+LAST_EVALUATIONS = 3  # the late window of the comparisons
+PAPER = ("CP-DRL below CURROT throughout (the paper's appendix figure, 10 seeds, 400 epochs of 10⁴ steps; "
+         "it gives no numbers in its text): its tasks differ in goal only, so the disagreements are noise and "
+         "\"CP-DRL degenerates into a noisier variant of CURROT\"")
+
+
+def success_curve(runs: list[Run]) -> tuple[np.ndarray, np.ndarray]:
+    """Env steps and per-run success rates in % (runs × evaluations), runs cut to the shortest."""
+    length = min(len(r.evaluations["epoch"]) for r in runs)
+    return (runs[0].evaluations["env_steps"][:length],
+            100 * np.stack([r.evaluations["success_rate"][:length] for r in runs]))
+
+
+def median_tolerance(run: Run) -> tuple[np.ndarray, np.ndarray]:
+    """Per evaluation after the first: its env steps and the median tolerance of the contexts of the
+    episodes that started since the evaluation before it."""
+    starts = np.cumsum(run.trace["length"]) - run.trace["length"]
+    steps = run.evaluations["env_steps"]
+    medians = [np.median(run.trace["tolerance"][(starts >= lo) & (starts < hi)])
+               if np.any((starts >= lo) & (starts < hi)) else np.nan for lo, hi in zip(steps[:-1], steps[1:])]
+    return steps[1:], np.array(medians)
+
+
+def plot(groups: dict[str, list[Run]], path: Path) -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    for method, runs in groups.items():
+        steps, success = success_curve(runs)
+        line, = axes[0].plot(steps, success.mean(axis=0), marker="o", ms=3,
+                             label=f"{method} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+        axes[0].fill_between(steps, success.min(axis=0), success.max(axis=0), color=line.get_color(), alpha=0.15)
+        curves = [median_tolerance(r) for r in runs]
+        length = min(len(c[0]) for c in curves)
+        tolerance = np.stack([c[1][:length] for c in curves])
+        axes[1].plot(curves[0][0][:length], np.nanmean(tolerance, axis=0), marker="o", ms=3, color=line.get_color())
+        axes[1].fill_between(curves[0][0][:length], np.nanmin(tolerance, axis=0), np.nanmax(tolerance, axis=0),
+                             color=line.get_color(), alpha=0.15)
+    axes[0].set(xlabel="env steps", ylabel="success rate on feasible target goals (%)", ylim=(0, 100))
+    axes[1].set(xlabel="env steps", ylabel="median tolerance of the dealt contexts", yscale="log")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.xaxis.set_major_formatter(EngFormatter())
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def table(groups: dict[str, list[Run]]) -> list[str]:
+    lines = ["| method | seeds | final success rate (%) | best mean success rate (%, at env steps) "
+             "| median tolerance dealt, last interval | wall time per run |", "|---|---|---|---|---|---|"]
+    for method, runs in groups.items():
+        steps, success = success_curve(runs)
+        mean = success.mean(axis=0)
+        best = int(np.argmax(mean))
+        last_tolerance = np.array([median_tolerance(r)[1][-1] for r in runs])
+        wall = np.mean([r.record["wall_time_s"] for r in runs]) / 60
+        lines.append(f"| {method} | {len(runs)} | {fmt(*t_interval(success[:, -1]), digits=1)} "
+                     f"| {mean[best]:.1f} ({int(steps[best]):,}) | {fmt(*t_interval(last_tolerance), digits=2)} "
+                     f"| {wall:.0f} min |")
+    return lines
+
+
+def comparisons(groups: dict[str, list[Run]]) -> list[str]:
+    """Welch tests of the success rate (final, and over the last evaluations) for each pair of methods."""
+    metrics = (("final success rate", lambda r: 100 * r.evaluations["success_rate"][-1]),
+               (f"mean success rate over the last {LAST_EVALUATIONS} evaluations",
+                lambda r: 100 * float(np.mean(r.evaluations["success_rate"][-LAST_EVALUATIONS:]))))
+    lines = []
+    for label, metric in metrics:
+        for first, second in PAIRS:
+            if first not in groups or second not in groups:
+                continue
+            test = welch_test(np.array([metric(r) for r in groups[first]]),
+                              np.array([metric(r) for r in groups[second]]))
+            if test is None:
+                lines.append(f"- {label}, {first} − {second}: too few seeds for a Welch test.")
+                continue
+            difference, t, p, n_a, n_b = test
+            lines.append(f"- {label} (percentage points), {first} − {second} = {difference:+.1f}, "
+                         f"Welch t = {t:.2f}, p = {p:.2f} ({n_a} vs {n_b} seeds)")
+    return lines + [""] if lines else []
+
+
+def unfinished(runs: list[Run]) -> list[str]:
+    recorded = {r.run_id for r in runs}
+    missing = [spec.run_id for spec in load_job(ROOT / CONFIG).runs() if spec.run_id not in recorded]
+    if not missing:
+        return []
+    return [f"**Unfinished:** {len(runs)} of {len(runs) + len(missing)} runs recorded; not yet run: "
+            f"{', '.join(f'`{m}`' for m in missing)} (the same sweep command runs them, one pair at a time with "
+            "`--methods` and `--seeds`).", ""]
+
+
+def section(results: Path, figures: Path, commit: str) -> list[str]:
+    runs = load_runs(results)
+    lines = [TITLE, ""]
+    if not runs:
+        return lines + [f"(No records yet: the comparison is run with `cpdrl sweep {CONFIG} --results {results}`, "
+                        "one pair at a time.)", ""]
+    groups = by_method(runs)
+    epochs = sorted({int(r.config["epochs"]) for r in runs})
+    paper_steps = PRESET.epochs * PRESET.epoch_steps
+    figure = "sgr_success_tolerance.png"
+    plot(groups, figures / figure)
+    caption = f"`python bench/reproduce_sparse_goal_reaching.py` at commit {commit}, from the records in {results}/"
+    return lines + [
+        f"**A reduced budget, not the paper's:** {', '.join(str(e) for e in epochs)} epochs of "
+        f"{PRESET.epoch_steps:,} env steps against the paper's {PRESET.epochs} × {PRESET.epoch_steps:,} = "
+        f"{paper_steps:,} ({max(epochs) * PRESET.epoch_steps / paper_steps:.0%} of it), sized in the header of "
+        f"{CONFIG}. Evaluations as the maze experiment's: 200 episodes of the stochastic policy on feasible "
+        "target goals (tolerance 0.05); intervals are 95 % t-intervals over seeds. Records made by "
+        f"`cpdrl sweep {CONFIG} --results {results}`.",
+        "",
+        *table(groups),
+        "",
+        *comparisons(groups),
+        *unfinished(runs),
+        f"The paper: {PAPER}.",
+        "",
+        f"![sparse goal reaching](figures/{figure})\n\n*(a) Success rate on feasible target goals and (b) the "
+        "median tolerance of the contexts dealt since the evaluation before, over env steps: the mean over "
+        f"seeds, their range shaded. {caption}.*",
+        "",
+    ]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="docs")
+    parser.add_argument("--results", type=Path, default=RESULTS)
+    args = parser.parse_args()
+    figures = Path(args.out) / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    lines = section(args.results, figures, current_commit())
+    print(f"wrote {write_section(Path(args.out) / 'RESULTS.md', lines)}")
+
+
+if __name__ == "__main__":
+    main()
