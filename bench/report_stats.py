@@ -10,6 +10,7 @@ import csv
 import gzip
 import io
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -125,6 +126,26 @@ def welch_test(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float, int, 
         return None
     t, p = stats.ttest_ind(a, b, equal_var=False)
     return a.mean() - b.mean(), t, p, a.size, b.size
+
+
+def welch_lines(groups: dict[str, list[Run]], metrics: tuple[tuple[str, Callable[[Run], float]], ...],
+                pairs: tuple[tuple[str, str], ...]) -> list[str]:
+    """One line per metric and pair of methods present: the mean difference and its Welch test, a blank
+    line after them (none at all when no pair is present)."""
+    lines = []
+    for label, metric in metrics:
+        for first, second in pairs:
+            if first not in groups or second not in groups:
+                continue
+            test = welch_test(np.array([metric(r) for r in groups[first]]),
+                              np.array([metric(r) for r in groups[second]]))
+            if test is None:
+                lines.append(f"- {label}, {first} − {second}: too few seeds for a Welch test.")
+                continue
+            difference, t, p, n_a, n_b = test
+            lines.append(f"- {label}, {first} − {second} = {difference:+.1f}, Welch t = {t:.2f}, "
+                         f"p = {p:.2f} ({n_a} vs {n_b} seeds)")
+    return lines + [""] if lines else []
 
 
 def welch_dof(a: np.ndarray, b: np.ndarray) -> float:

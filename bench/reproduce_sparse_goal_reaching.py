@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import EngFormatter  # noqa: E402
-from report_stats import Run, by_method, fmt, load_runs, t_interval, welch_test  # noqa: E402
+from report_stats import Run, by_method, fmt, load_runs, t_interval, welch_lines  # noqa: E402
 from results_page import SPARSE_GOAL_REACHING as TITLE  # noqa: E402
 from results_page import write_section  # noqa: E402
 
@@ -98,23 +98,10 @@ def table(groups: dict[str, list[Run]]) -> list[str]:
 
 def comparisons(groups: dict[str, list[Run]]) -> list[str]:
     """Welch tests of the success rate (final, and over the last evaluations) for each pair of methods."""
-    metrics = (("final success rate", lambda r: 100 * r.evaluations["success_rate"][-1]),
-               (f"mean success rate over the last {LAST_EVALUATIONS} evaluations",
+    metrics = (("final success rate (percentage points)", lambda r: 100 * r.evaluations["success_rate"][-1]),
+               (f"mean success rate over the last {LAST_EVALUATIONS} evaluations (percentage points)",
                 lambda r: 100 * float(np.mean(r.evaluations["success_rate"][-LAST_EVALUATIONS:]))))
-    lines = []
-    for label, metric in metrics:
-        for first, second in PAIRS:
-            if first not in groups or second not in groups:
-                continue
-            test = welch_test(np.array([metric(r) for r in groups[first]]),
-                              np.array([metric(r) for r in groups[second]]))
-            if test is None:
-                lines.append(f"- {label}, {first} − {second}: too few seeds for a Welch test.")
-                continue
-            difference, t, p, n_a, n_b = test
-            lines.append(f"- {label} (percentage points), {first} − {second} = {difference:+.1f}, "
-                         f"Welch t = {t:.2f}, p = {p:.2f} ({n_a} vs {n_b} seeds)")
-    return lines + [""] if lines else []
+    return welch_lines(groups, metrics, PAIRS)
 
 
 def unfinished(runs: list[Run]) -> list[str]:

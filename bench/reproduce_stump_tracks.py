@@ -18,7 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import EngFormatter  # noqa: E402
-from report_stats import Run, by_method, fmt, load_runs, t_interval, welch_test  # noqa: E402
+from report_stats import Run, by_method, fmt, load_runs, t_interval, welch_lines  # noqa: E402
 from results_page import STUMP_TRACKS as TITLE  # noqa: E402
 from results_page import write_section
 
@@ -150,20 +150,7 @@ def comparisons(groups: dict[str, list[Run]]) -> list[str]:
         (f"mean test return over the last {LAST_EVALUATIONS} evaluations",
          lambda r: float(np.mean(r.evaluations["return"][-LAST_EVALUATIONS:]))),
     )
-    lines = []
-    for label, metric in metrics:
-        for first, second in PAIRS:
-            if first not in groups or second not in groups:
-                continue
-            test = welch_test(np.array([metric(r) for r in groups[first]]),
-                              np.array([metric(r) for r in groups[second]]))
-            if test is None:
-                lines.append(f"- {label}, {first} − {second}: too few seeds for a Welch test.")
-                continue
-            difference, t, p, n_a, n_b = test
-            lines.append(f"- {label}, {first} − {second} = {difference:+.1f}, Welch t = {t:.2f}, "
-                         f"p = {p:.2f} ({n_a} vs {n_b} seeds)")
-    return lines + [""] if lines else []
+    return welch_lines(groups, metrics, PAIRS)
 
 
 def section(figures: Path, commit: str) -> list[str]:
