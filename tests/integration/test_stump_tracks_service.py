@@ -31,8 +31,10 @@ def test_tiny_sac_run_through_the_service_steps_and_updates(tmp_path):
     job = tiny_job(
         tmp_path, preset="stump_tracks_trivial", methods=["cp_drl"], epochs=2, ppo={},
         sac={"learning_starts": 100, "batch_size": 64, "buffer_size": 10_000},
-        evaluation={"epoch_steps": 1000, "eval_episodes": 3}, curriculum={"cp_drl": {"n_update": 5}},
+        evaluation={"epoch_steps": 1000, "eval_episodes": 3}, curriculum={"cp_drl": {"n_update": 2}},
     )
+    # An update every 2 episodes: 2,000 steps of a walker may hold as few as 4 episodes (seen on 2026-12-18, on
+    # a machine where the same seeds gave longer episodes than on the earlier ones: the 5th ran past 1,590 steps).
     spec = job.runs()[0]
     endpoint = free_endpoint()
     with teacher_process(job, endpoint, tmp_path):
