@@ -12,7 +12,7 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from protocol.messages import from_bytes, limits_for
+from protocol.messages import EpisodeMessage, from_bytes, limits_for
 from protocol.presets import get_preset
 from teacher_service.run_store import EpisodeLog
 
@@ -26,10 +26,15 @@ class Delivery:
     unacknowledged: int  # left in a worker's spool at its end
 
 
-def check_delivery(run_dir: Path) -> Delivery:
+def read_episode_log(run_dir: Path) -> list[EpisodeMessage]:
+    """The run's durable episode log, decoded with its preset's limits."""
     config = json.loads((run_dir / "config.json").read_text())["config"]
     limits = limits_for(get_preset(config["preset"]))
-    records = [from_bytes(r, "episode", limits) for r in EpisodeLog.read(run_dir / "episodes.log")]
+    return [from_bytes(r, "episode", limits) for r in EpisodeLog.read(run_dir / "episodes.log")]
+
+
+def check_delivery(run_dir: Path) -> Delivery:
+    records = read_episode_log(run_dir)
     by_worker = Counter((r.worker_id, r.seq) for r in records)
     contexts = Counter(r.context_id for r in records)
     twice = sum(n - 1 for n in by_worker.values()) + sum(n - 1 for n in contexts.values())

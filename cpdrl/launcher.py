@@ -26,6 +26,8 @@ import sys
 import threading
 import time
 from collections import Counter, deque
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 from cpdrl.chaos import LIFE_VARIABLE
@@ -204,28 +206,34 @@ class Launcher:
     def _restart_killed_servers(self, interrupted: threading.Event) -> bool:
         """Start again each teacher (with --resume) and the router if killed by a signal; False when one
         exited by itself, or was killed MAX_RESTARTS + 1 times, or a Ctrl-C came: the job stops."""
-        servers = {f"teacher {k}": process for k, process in self.teachers.items()}
+        for index, process in list(self.teachers.items()):
+            resume = partial(self.teacher_command, index, resume=True)
+            restarted = self._restarted(f"teacher {index}", process, resume, interrupted)
+            if restarted is None:
+                return False
+            self.teachers[index] = restarted
         if self.router is not None:
-            servers["the router"] = self.router
-        for name, process in servers.items():
-            code = process.poll()
-            if code is None:
-                continue
-            if interrupted.wait(0.5):  # a Ctrl-C reaches the teacher too, maybe first
-                return False
-            if code >= 0 or self.restarts[name] >= MAX_RESTARTS:
-                why = f"exited with code {code}" if code >= 0 else f"was killed {MAX_RESTARTS + 1} times"
-                print(f"cpdrl: {name} {why}; stopping", file=sys.stderr)
-                return False
-            self.restarts[name] += 1
-            if name == "the router":
-                print(f"cpdrl: the router was killed (signal {-code}); starting it again", file=sys.stderr)
-                self.router = self._start(self.router_command(), name)
-            else:
-                index = int(name.split()[1])
-                print(f"cpdrl: {name} was killed (signal {-code}); starting it again with --resume", file=sys.stderr)
-                self.teachers[index] = self._start(self.teacher_command(index, resume=True), name)
+            self.router = self._restarted("the router", self.router, self.router_command, interrupted)
+            return self.router is not None
         return True
+
+    def _restarted(self, name: str, process: subprocess.Popen, command: Callable[[], list[str]],
+                   interrupted: threading.Event) -> subprocess.Popen | None:
+        """`process` while it runs; started again by `command` if a signal killed it; None if the job stops."""
+        code = process.poll()
+        if code is None:
+            return process
+        if interrupted.wait(0.5):  # a Ctrl-C reaches the teacher too, maybe first
+            return None
+        if code >= 0 or self.restarts[name] >= MAX_RESTARTS:
+            why = f"exited with code {code}" if code >= 0 else f"was killed {MAX_RESTARTS + 1} times"
+            print(f"cpdrl: {name} {why}; stopping", file=sys.stderr)
+            return None
+        self.restarts[name] += 1
+        again = command()
+        how = " with --resume" if "--resume" in again else ""
+        print(f"cpdrl: {name} was killed (signal {-code}); starting it again{how}", file=sys.stderr)
+        return self._start(again, name)
 
     def _reap_workers(self, interrupted: threading.Event) -> None:
         """Record finished runs and restart dead workers; give a run up when its worker is refused

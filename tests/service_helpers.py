@@ -127,10 +127,6 @@ def wait_until(predicate: Callable[[], bool], timeout: float, what: str) -> None
 
 def read_log_records(run_dir: Path) -> list[Any]:
     """The teacher's durable episode log, decoded."""
-    from protocol.messages import from_bytes, limits_for
-    from protocol.presets import get_preset
-    from teacher_service.run_store import EpisodeLog
+    from cpdrl.delivery import read_episode_log
 
-    config = json.loads((run_dir / "config.json").read_text())["config"]
-    limits = limits_for(get_preset(config["preset"]))
-    return [from_bytes(r, "episode", limits) for r in EpisodeLog.read(run_dir / "episodes.log")]
+    return read_episode_log(run_dir)
