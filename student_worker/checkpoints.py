@@ -1,9 +1,11 @@
 """A student's learner checkpoint on its own host: the learner after an epoch (student_worker.learner_state,
-parameters only), and the state file naming it.
+parameters only), an off-policy learner's replay buffer then (student_worker.replay_state), and the
+state file naming them.
 
-Each file is written whole and renamed, so a crash leaves either the old checkpoint or the new one.
-The state file carries the run's config hash, the worker id and the checkpoint's digest: a checkpoint
-of another run or worker, or a damaged one, is never loaded.
+Each file is written whole and renamed, and the state file last, so a crash leaves either the old
+checkpoint or the new one: a buffer's file is named by its epoch, and the one the old state names is
+removed only once the new state is written. The state file carries the run's config hash, the worker id
+and the learner's digest: a checkpoint of another run or worker, or a damaged one, is never loaded.
 """
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ import os
 from pathlib import Path
 
 from student_worker.learner_state import CheckpointRefused, digest
+from student_worker.replay_state import load_replay_buffer, replay_buffer_of, save_replay_buffer
 from student_worker.training import Student
 
 log = logging.getLogger("cpdrl.worker")
@@ -33,7 +36,14 @@ class LearnerCheckpoints:
         _replace(self.dir / LEARNER, data)
         state = {"config_hash": self.config_hash, "worker_id": self.worker_id, "epoch": student.epoch,
                  "learner": LEARNER, "sha256": digest(data)}
+        buffer = replay_buffer_of(student.model)
+        if buffer is not None:
+            name = f"replay-{student.epoch}.npz"
+            state["replay_buffer"] = {"file": name, "transitions": save_replay_buffer(buffer, self.dir / name)}
         _replace(self.dir / STATE, json.dumps(state).encode())
+        for old in self.dir.glob("replay-*.npz"):
+            if old.name != state.get("replay_buffer", {}).get("file"):
+                old.unlink()
         return data
 
     def epoch(self) -> int | None:
@@ -56,7 +66,21 @@ class LearnerCheckpoints:
             log.warning("%s refused (%s); starting the learner afresh", self.dir / LEARNER, error)
             return False
         log.warning("resumed the learner at epoch %d from its checkpoint on this host", student.epoch)
+        self._restore_replay_buffer(student, state)
         return True
+
+    def _restore_replay_buffer(self, student: Student, state: dict) -> None:
+        """The transitions the learner had at its checkpoint; a missing or refused buffer leaves it
+        empty, as on a host the run moved to."""
+        buffer, saved = replay_buffer_of(student.model), state.get("replay_buffer")
+        if buffer is None or saved is None:
+            return
+        try:
+            load_replay_buffer(buffer, self.dir / saved["file"], int(saved["transitions"]))
+        except CheckpointRefused as error:
+            log.warning("replay buffer refused (%s); the learner goes on with an empty one", error)
+            return
+        log.warning("restored its replay buffer of %d transitions", saved["transitions"])
 
     def _state(self) -> dict | None:
         state_file = self.dir / STATE

@@ -5,7 +5,7 @@ whatever a crafted file asks. A cpdrl learner checkpoint is `torch.save` of tens
 only, read back with `weights_only=True`, which constructs no object the file names: the learner's
 modules and optimizers (SB3's `get_parameters`), its other tensors (SAC's `log_ent_coef`) and its step
 counters, loaded into a learner built afresh from the run's preset. An off-policy learner's replay
-buffer is not in it (docs/RELIABILITY.md says what a restored SAC learner loses).
+buffer is not in it: it stays on its host (student_worker.replay_state).
 """
 from __future__ import annotations
 

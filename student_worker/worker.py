@@ -61,7 +61,7 @@ class StudentWorker:
         )
         resent = self.connection.restore_spool()
         restored = self.checkpoints.restore(self.student)
-        if restored or resent:
+        if resent:
             log.warning("resent %d unacknowledged episodes", resent)
         self.restore_from_teacher(newer_than=self.student.epoch if restored else -1)
         self.student.train(spec.epochs)

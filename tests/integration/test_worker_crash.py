@@ -120,6 +120,36 @@ def test_a_run_moves_to_another_hosts_worker_and_resumes_its_learner_there(tmp_p
     assert re.search(r"learner checkpoint of epoch \d+ stored", (tmp_path / "teacher.log").read_text())
 
 
+def test_a_sac_worker_restarted_on_its_host_has_its_replay_buffer_back(tmp_path):
+    """Killed once its epoch-1 checkpoint is on its host, the restarted SAC worker has the transitions its
+    checkpoint names, and the run finishes with nothing lost or applied twice."""
+    job = tiny_job(tmp_path, preset="sparse_goal_reaching", methods=["currot"], epochs=3, ppo={},
+                   sac={"learning_starts": 100, "batch_size": 32},
+                   evaluation={"epoch_steps": 600, "eval_every": 1, "eval_episodes": 3},
+                   curriculum={"currot": {"n_update": 5}})
+    spec = job.runs()[0]
+    run_dir = tmp_path / "runs" / spec.run_id
+    state_file = run_dir / "student" / "state.json"
+    endpoint = free_endpoint()
+    with teacher_process(job, endpoint, tmp_path) as teacher:
+        worker = worker_process(job, spec.run_id, endpoint, tmp_path)
+        wait_until(lambda: (state_file.exists() and json.loads(state_file.read_text())["epoch"] >= 1)
+                   or worker.poll() is not None, timeout=180, what="the epoch-1 checkpoint on the host")
+        assert worker.poll() is None, "the run ended before its worker was killed"
+        worker.send_signal(signal.SIGKILL)
+        worker.wait()
+        saved = json.loads(state_file.read_text())["replay_buffer"]
+        worker = worker_process(job, spec.run_id, endpoint, tmp_path)
+        log = tmp_path / f"worker-{spec.run_id}.log"
+        assert worker.wait(timeout=300) == 0, log.read_text()[-3000:]
+        assert teacher.poll() is None
+    assert saved["transitions"] >= 600
+    assert f"restored its replay buffer of {saved['transitions']} transitions" in log.read_text()
+    records = read_log_records(run_dir)
+    assert len({r.context_id for r in records}) == len(records)
+    assert [r.seq for r in records] == list(range(len(records)))
+
+
 def test_a_teacher_frozen_past_its_lease_loses_nothing(tmp_path):
     job = tiny_job(tmp_path, methods=["currot"], epochs=3, curriculum={"currot": {"n_update": 10}})
     spec = job.runs()[0]
