@@ -44,6 +44,7 @@ DRAIN = 256  # messages handled per loop turn before the log is synced and acks 
 SYNC_THREADS = 8  # concurrent fsyncs of a group commit (8 gave the most here: bench/group_commit.py)
 ALIVE_QUERY_S = 2.0  # the liveliness query is answered from the routing tables, in milliseconds
 MAX_REASON = 200  # characters of a failed run's reason in its status (a Text field; the traceback is in FAILED)
+MAX_TOKENS = 256  # worker tokens kept per run: it has one student, its few lives and any strays
 
 
 class HostedRun:
@@ -323,7 +324,7 @@ class TeacherService:
         waiting in this loop (the answer comes back through the inbox as `alive_checked`)."""
         token = (parsed.worker_id, parsed.life)
         if kind != zenoh.SampleKind.DELETE:
-            run.tokens.add(token)
+            self._keep_token(run, token)
             return
         run.tokens.discard(token)
         if run.lives.get(parsed.worker_id) != parsed.life:
@@ -335,6 +336,18 @@ class TeacherService:
             lambda reply: replies.append(reply.ok is not None),
             lambda: self.inbox.put(("alive_checked", key, any(replies))),  # called once the query is over
         ), timeout=ALIVE_QUERY_S)
+
+    @staticmethod
+    def _keep_token(run: HostedRun, token: tuple[str, str]) -> None:
+        """Remember a token that came, at most MAX_TOKENS per run (a peer declaring token after token
+        must not grow the teacher without end): when full, the tokens of no joined life, which decide
+        nothing, are forgotten first; beyond that a new one is counted and not kept."""
+        if token not in run.tokens and len(run.tokens) >= MAX_TOKENS:
+            run.tokens &= set(run.lives.items())
+            if len(run.tokens) >= MAX_TOKENS:
+                run.session.counts["tokens_not_kept"] += 1
+                return
+        run.tokens.add(token)
 
     def _alive_checked(self, run: HostedRun, parsed: ParsedKey, still_alive: bool) -> None:
         if run.lives.get(parsed.worker_id) != parsed.life:

@@ -14,7 +14,7 @@ from protocol.runspec import RunSpec
 from protocol.zenoh_config import build_config, open_session
 from student_worker.scripted import synthetic_episode
 from teacher_service.run_store import EpisodeLog
-from teacher_service.service import TeacherService
+from teacher_service.service import MAX_TOKENS, TeacherService
 from tests.service_helpers import free_endpoint
 from tests.teacher_service.stand_ins import Query
 
@@ -79,6 +79,31 @@ def test_only_the_joined_lifes_token_decides_whether_a_worker_is_alive(tmp_path)
         service.step(timeout=5.0)  # the check's answer, through the inbox
         assert run.session.worker is None and run.session.counts["workers_lost"] == 1
         assert hello("cc").accepted and run.lives["w1"] == "cc"
+    finally:
+        service.close()
+        session.close()
+
+
+def test_a_flood_of_stray_tokens_is_bounded_and_the_joined_lifes_is_kept(tmp_path):
+    spec = RunSpec(run_id="pm-1", preset="point_mass", method="random", seed=1, epochs=1)
+    keys, limits = RunKeys("ns", spec.run_id), limits_for(spec.resolved_preset())
+    session = open_session(build_config("teacher", listen=[free_endpoint()]))
+    service = TeacherService([spec], "ns", tmp_path, session)
+    run = service.runs[spec.run_id]
+    try:
+        service.inbox.put(("alive", keys.alive_worker("w1", "aa"), zenoh.SampleKind.PUT))
+        service.inbox.put(("hello", keys.hello, Query(to_bytes(Hello("w1", spec.run_id, "point_mass", "aa")),
+                                                      keys.hello)))
+        service.step(timeout=1.0)
+        for n in range(2 * MAX_TOKENS):  # strays of another worker id, each a life of its own
+            service.inbox.put(("alive", keys.alive_worker("w2", f"s{n}"), zenoh.SampleKind.PUT))
+        service.step(timeout=1.0)
+        assert len(run.tokens) <= MAX_TOKENS and ("w1", "aa") in run.tokens
+        assert run.session.counts["tokens_not_kept"] == 0  # the strays made room for each other
+        refused = Query(to_bytes(Hello("w1", spec.run_id, "point_mass", "bb")), keys.hello)
+        service.inbox.put(("hello", keys.hello, refused))
+        service.step(timeout=1.0)
+        assert from_bytes(refused.answers[0], "welcome", limits).refusal == "busy"  # still told apart
     finally:
         service.close()
         session.close()
