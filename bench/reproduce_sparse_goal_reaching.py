@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 from matplotlib.ticker import EngFormatter  # noqa: E402
 from report_stats import Run, by_method, fmt, load_runs, t_interval, welch_lines  # noqa: E402
 from results_page import SPARSE_GOAL_REACHING as TITLE  # noqa: E402
-from results_page import write_section  # noqa: E402
+from results_page import hand_notes, write_section  # noqa: E402
 
 from cpdrl.config import load_job  # noqa: E402
 from cpdrl.records import current_commit  # noqa: E402
@@ -35,9 +35,9 @@ RESULTS = Path("results/sparse_goal_reaching_reduced")
 PRESET = get_preset("sparse_goal_reaching")
 PAIRS = (("cp_drl", "currot"), ("cp_drl", "random"), ("currot", "random"))
 LAST_EVALUATIONS = 3  # the late window of the comparisons
-PAPER = ("CP-DRL below CURROT throughout (the paper's appendix figure, 10 seeds, 400 epochs of 10⁴ steps; "
-         "it gives no numbers in its text): its tasks differ in goal only, so the disagreements are noise and "
-         "\"CP-DRL degenerates into a noisier variant of CURROT\"")
+PAPER = ("\"CP-DRL underperforms compared to CURROT\" (its appendix \"When Causal Signals Fail\", 10 seeds, 400 "
+         "epochs of 10⁴ steps; its text gives no numbers): the tasks differ in goal only, so the disagreements "
+         "are noise and \"CP-DRL degenerates into a noisier variant of CURROT\"")
 
 
 def success_curve(runs: list[Run]) -> tuple[np.ndarray, np.ndarray]:
@@ -140,6 +140,7 @@ def section(results: Path, figures: Path, commit: str) -> list[str]:
         *unfinished(runs),
         f"The paper: {PAPER}.",
         "",
+        *hand_notes("sparse_goal_reaching_notes.md"),
         f"![sparse goal reaching](figures/{figure})\n\n*(a) Success rate on feasible target goals and (b) the "
         "median tolerance of the contexts dealt since the evaluation before, over env steps: the mean over "
         f"seeds, their range shaded. {caption}.*",

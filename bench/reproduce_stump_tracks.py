@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 from matplotlib.ticker import EngFormatter  # noqa: E402
 from report_stats import Run, by_method, fmt, load_runs, t_interval, welch_lines  # noqa: E402
 from results_page import STUMP_TRACKS as TITLE  # noqa: E402
-from results_page import write_section
+from results_page import hand_notes, write_section
 
 from cpdrl.config import load_job  # noqa: E402
 from cpdrl.records import current_commit  # noqa: E402
@@ -34,12 +34,6 @@ PAPER = {  # ALGORITHM.md section 5 (mean test return; the paper's own budget of
     "trivial": "CP-DRL 93.82 ± 8.12 (5 seeds), CURROT slightly higher at the end",
     "infeasible": "CP-DRL best 130.61 ± 9.32 mid-training, final 101.85 ± 13.87; CURROT final 123.58 ± 5.72 (3 seeds)",
 }
-
-
-def notes(setting: str) -> list[str]:
-    """The hand-written reading of a setting's results, kept beside the script so a rerun keeps it."""
-    path = Path(__file__).with_name(f"stump_tracks_{setting}_notes.md")
-    return [path.read_text(), ""] if path.exists() else []
 
 
 def results_dir(setting: str) -> Path:
@@ -196,7 +190,7 @@ def section(figures: Path, commit: str) -> list[str]:
             f"![curriculum](figures/{curriculum_png})\n\n*The curriculum: median stump height and spacing of the "
             f"contexts dealt, per fifth of an epoch, mean over seeds. {caption}.*",
             "",
-            *notes(setting),
+            *hand_notes(f"stump_tracks_{setting}_notes.md"),
         ]
     if not found:
         lines += ["(No records yet: the comparison is run with `cpdrl sweep configs/stump_tracks_trivial_reduced.toml "

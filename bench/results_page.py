@@ -35,3 +35,10 @@ def write_section(page: Path, lines: list[str]) -> Path:
     kept = sections(page.read_text()) if page.exists() else {}
     page.write_text(assemble({**kept, lines[0]: "\n".join(lines)}))
     return page
+
+
+def hand_notes(name: str) -> list[str]:
+    """The hand-written reading bench/`name` as a section's lines (none while it is not written), kept
+    beside the scripts so that regenerating a section keeps it."""
+    path = Path(__file__).with_name(name)
+    return [path.read_text(), ""] if path.exists() else []
