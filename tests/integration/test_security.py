@@ -35,7 +35,7 @@ HOSTS = ["teacher", "worker1", "worker2"]
 PRESET = "point_mass"
 FORGED_REWARD = 666.0  # marks a forged episode, so the teacher's log shows whether one got in
 PLACEHOLDERS = ("CERT_DIR", "TEACHER_HOST", "NAMESPACE", "RUN_ID_1", "RUN_ID_2", "WORKER_CN_1", "WORKER_CN_2",
-                "WORKER_CN", "OPERATOR_CN", "USERS_FILE", "WORKER_USER", "WORKER_PASSWORD")
+                "WORKER_CN", "PULLER_CN", "OPERATOR_CN", "USERS_FILE", "WORKER_USER", "WORKER_PASSWORD")
 
 
 def fill(recipe: str, out: Path, **values: str) -> Path:
@@ -191,16 +191,17 @@ def pki(tmp_path_factory, lab) -> dict[str, Path]:
     """The CA the teacher trusts (teacher, worker-1, worker-2 and a certified stranger), and a rogue CA
     whose certificate carries an authorised name."""
     root = tmp_path_factory.mktemp("pki")
-    good = make_certs(root / "good", f"IP:{lab.address('teacher')}", "worker-1", "worker-2", "intruder", "operator")
+    good = make_certs(root / "good", f"IP:{lab.address('teacher')}", "worker-1", "worker-2", "intruder", "operator",
+                      "puller")
     rogue = make_certs(root / "rogue", f"IP:{lab.address('teacher')}", "worker-1")
     assert oct((good / "teacher.key").stat().st_mode & 0o777) == "0o600"
     return {"good": good, "rogue": rogue}
 
 
-def start_teacher(lab: netns.Lab, out: Path, namespace: str, config: Path, endpoint: str) -> Teacher:
+def start_teacher(lab: netns.Lab, out: Path, namespace: str, config: Path, endpoint: str, **job: Any) -> Teacher:
     from tests.service_helpers import cpdrl_command, tiny_job
 
-    job = tiny_job(out, methods=["sequence"], seeds=[0, 1], namespace=namespace)
+    job = tiny_job(out, **{"methods": ["sequence"], "seeds": [0, 1], "namespace": namespace, **job})
     (out / "job.json").write_text(json.dumps(job.to_dict()))
     log = out / "teacher.log"
     command = cpdrl_command("-v", "teacher", "--job-json", str(out / "job.json"), "--zenoh-config", str(config),
@@ -224,7 +225,7 @@ def acl_teacher(tmp_path_factory, lab, pki) -> Iterator[Teacher]:
     runs = [f"{PRESET}-sequence-s0", f"{PRESET}-sequence-s1"]
     config = fill("acl-teacher.json5", out / "teacher.json5", CERT_DIR=str(pki["good"]), NAMESPACE=namespace,
                   RUN_ID_1=runs[0], RUN_ID_2=runs[1], WORKER_CN_1="worker-1", WORKER_CN_2="worker-2",
-                  OPERATOR_CN="operator")
+                  PULLER_CN="puller", OPERATOR_CN="operator")
     teacher = start_teacher(lab, out, namespace, config, f"tls/{lab.address('teacher')}:7447")
     assert teacher.runs == runs
     try:
@@ -407,6 +408,46 @@ def test_only_the_operator_certificate_reads_the_status_of_every_run(acl_teacher
     assert (operator.returncode == 0
             and all(run_id in operator.stdout for run_id in t.runs)), operator.stdout + operator.stderr
     assert stranger.returncode == 1 and "no run reported" in stranger.stdout, stranger.stdout + stranger.stderr
+
+
+@pytest.mark.slow
+def test_only_the_puller_certificate_leases_and_serves_runs(lab, pki, tmp_path):
+    """A teacher of its own with acl-teacher.json5: a pulling worker certified as PULLER_CN finds it, leases
+    both runs one after the other and trains each to its end; a certified stranger pulling the same job
+    is never answered, gives up, and none of the runs has an episode of it."""
+    from tests.service_helpers import cpdrl_command, stop
+
+    namespace = f"pull{os.getpid()}"
+    out = tmp_path / "teacher"
+    out.mkdir()
+    runs = [f"{PRESET}-random-s0", f"{PRESET}-random-s1"]
+    config = fill("acl-teacher.json5", out / "teacher.json5", CERT_DIR=str(pki["good"]), NAMESPACE=namespace,
+                  RUN_ID_1=runs[0], RUN_ID_2=runs[1], WORKER_CN_1="worker-1", WORKER_CN_2="worker-2",
+                  PULLER_CN="puller", OPERATOR_CN="operator")
+    teacher = start_teacher(lab, out, namespace, config, f"tls/{lab.address('teacher')}:7448", methods=["random"],
+                            epochs=1)
+    assert teacher.runs == runs
+
+    def pull(host: str, cn: str, timeout_s: int) -> subprocess.CompletedProcess:
+        command = cpdrl_command("worker", "--connect", teacher.endpoint, "--namespace", namespace, "--worker-id", cn,
+                                "--zenoh-config", str(worker_config(teacher, pki["good"], cn)),
+                                "--out", str(tmp_path / cn), "--teacher-timeout", str(timeout_s))
+        return lab.run(host, command, cwd=REPO, timeout=300)
+
+    try:
+        stranger = pull("worker2", "intruder", 5)
+        assert stranger.returncode == 1 and "no teacher answered" in stranger.stdout, stranger.stdout + stranger.stderr
+        puller = pull("worker1", "puller", 60)
+        said = puller.stdout[-3000:] + puller.stderr[-3000:]
+        assert puller.returncode == 0 and "the job is done" in puller.stdout, said
+        assert teacher.process.poll() is None
+    finally:
+        stop(teacher.process)
+    for run_id in runs:
+        records = teacher.records(run_id)
+        assert [r.seq for r in records] == list(range(len(records))) and records
+        assert {r.worker_id for r in records} == {f"puller-{run_id}"}
+        assert (out / "runs" / run_id / "evaluations.csv").exists()
 
 
 @pytest.mark.slow
