@@ -9,7 +9,8 @@ the process would be), announced first by one line on stderr, `cpdrl chaos: <rol
 <where>`, which the bench counts. Each process draws from its own stream, seeded by the chaos seed,
 its role and name, and its life (CPDRL_CHAOS_LIFE: how many times the launcher has started it again),
 so a restarted process does not crash at the very step its predecessor did. (Only `cpdrl run` and
-`cpdrl sweep` count lives; a pulling worker's children all draw as life 0.)
+`cpdrl sweep` count lives; a pulling worker's children draw by their lease id instead, which holds a
+teacher's random nonce: each lease its own stream, but other streams in another sweep.)
 """
 from __future__ import annotations
 
@@ -78,11 +79,13 @@ def crash(role: str, name: str, where: str) -> None:
 class CrashingEnv(gym.Wrapper):
     """A worker's env that crashes its process with a probability per step and per reset."""
 
-    def __init__(self, env: gym.Env, chaos: Chaos, run_id: str) -> None:
+    def __init__(self, env: gym.Env, chaos: Chaos, run_id: str, lease_id: str = "") -> None:
+        """`lease_id`: a pulling worker's child (its puller counts no lives) draws streams of its lease's."""
         super().__init__(env)
         self.chaos, self.run_id = chaos, run_id
-        self.step_draws = chaos.stream("worker step", run_id)  # two streams: each crash moment is known in advance
-        self.reset_draws = chaos.stream("worker reset", run_id)
+        name = f"{run_id} lease {lease_id}" if lease_id else run_id
+        self.step_draws = chaos.stream("worker step", name)  # two streams: each crash moment is known in advance
+        self.reset_draws = chaos.stream("worker reset", name)
         self.steps = 0
 
     def reset(self, **kwargs: Any) -> Any:

@@ -83,7 +83,7 @@ def serve_worker(
     chaos = Chaos.from_environment()
     session = open_client(connect, config_file, lease_ms, connect_timeout_s, f"cpdrl worker {run_id}")
     worker = StudentWorker(session, namespace, run_id, preset, Path(out), worker_id=worker_id, lease_id=lease_id,
-                           wrap_env=(lambda env: CrashingEnv(env, chaos, run_id)) if chaos else None)
+                           wrap_env=(lambda env: CrashingEnv(env, chaos, run_id, lease_id)) if chaos else None)
     try:
         worker.run()
     finally:

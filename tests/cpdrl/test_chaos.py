@@ -4,10 +4,13 @@ import signal
 import subprocess
 import sys
 
+import gymnasium as gym
 import pytest
 
 import cpdrl.chaos as chaos_module
-from cpdrl.chaos import CHAOS_VARIABLE, LIFE_VARIABLE, Chaos, TeacherFaults
+import student_worker.envs  # noqa: F401  (registers the presets' envs)
+from cpdrl.chaos import CHAOS_VARIABLE, LIFE_VARIABLE, Chaos, CrashingEnv, TeacherFaults
+from protocol.presets import POINT_MASS
 
 
 def test_chaos_is_off_unless_the_environment_names_it():
@@ -40,6 +43,17 @@ def test_each_process_life_draws_its_own_seeded_stream():
     assert len({tuple(draws(*key)) for key in [("worker", "r", 0), ("worker", "r", 1), ("worker", "s", 0),
                                                ("teacher", "r", 0)]}) == 4
     assert Chaos(seed=2).stream("worker", "r", {}).random() != chaos.stream("worker", "r", {}).random()
+
+
+def test_each_lease_of_a_pulled_run_draws_its_own_streams():
+    chaos = Chaos(seed=1)
+
+    def draws(lease_id):
+        env = CrashingEnv(gym.make(POINT_MASS.env_id), chaos, "r", lease_id)
+        return env.step_draws.random(3).tolist(), env.reset_draws.random(3).tolist()
+
+    assert draws("n-1") == draws("n-1") and draws("") == draws("")
+    assert len({str(draws(lease)) for lease in ["", "n-1", "n-2"]}) == 3
 
 
 def test_teacher_faults_crash_at_the_phase_an_applied_episode_armed(monkeypatch):
