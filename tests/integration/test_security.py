@@ -63,7 +63,8 @@ def probe() -> None:
     """`python -c 'from tests.integration.test_security import probe; probe()' REQUEST_JSON`.
 
     Opens a client session (failing after 5 s instead of waiting forever as workers do), then: listens on
-    `listen` keys, declares liveliness tokens on `tokens`, after `peek_after_s` asks which worker tokens
+    `listen` keys, declares queryables on `answer` keys (noting the queries that reach them, answering
+    none), declares liveliness tokens on `tokens`, after `peek_after_s` asks which worker tokens
     `peek` matches, tries to join and serve each run of `join`, publishes `forge` episodes, lingers, and
     prints what happened as one JSON line."""
     from protocol.keys import RunKeys
@@ -71,7 +72,7 @@ def probe() -> None:
     from student_worker.scripted import ScriptedStudent
 
     request = json.loads(sys.argv[1])
-    report: dict[str, Any] = {"opened": False, "welcomed": {}, "acked": {}, "foreign": [], "heard": []}
+    report: dict[str, Any] = {"opened": False, "welcomed": {}, "acked": {}, "foreign": [], "heard": [], "queried": []}
     config = build_config("worker", connect=[request["endpoint"]], config_file=request["config"])
     config.insert_json5("connect/timeout_ms", "5000")
     config.insert_json5("connect/exit_on_failure", "true")
@@ -85,6 +86,9 @@ def probe() -> None:
     heard: list[str] = []
     listeners = [session.declare_subscriber(key, lambda s: heard.append(str(s.key_expr)))
                  for key in request.get("listen", [])]
+    queried: list[str] = []
+    listeners += [session.declare_queryable(key, lambda query: queried.append(str(query.key_expr)))
+                  for key in request.get("answer", [])]
     listeners += [session.liveliness().declare_token(key) for key in request.get("tokens", [])]
     try:
         if "peek" in request:
@@ -110,7 +114,7 @@ def probe() -> None:
         for listener in listeners:
             listener.undeclare()
         session.close()
-    report["heard"] = sorted(set(heard))
+    report["heard"], report["queried"] = sorted(set(heard)), sorted(set(queried))
     print(json.dumps(report))
 
 
@@ -365,6 +369,24 @@ def test_an_authorised_peers_stray_tokens_neither_keep_a_dead_worker_alive_nor_b
     assert report["opened"] and set(report["peeked"]) <= own, report  # the victim was live when it looked
     records = t.records(run_1)
     assert [r.seq for r in records if r.worker_id == "mortal"] == list(range(20))
+
+
+@pytest.mark.slow
+def test_an_authorised_peer_cannot_answer_its_runs_queries(acl_teacher, pki):
+    """Worker-1's certificate, on another host than the worker, declares queryables on run 1's hello and
+    checkpoint keys: while a worker of run 1 joins and serves, no query reaches them (they would hear its
+    hellos and could answer them in the teacher's place)."""
+    t = acl_teacher
+    run_1 = t.runs[0]
+    config = worker_config(t, pki["good"], "worker-1")
+    prefix = f"cpdrl/{t.namespace}/{run_1}"
+    rogue = t.start("worker2", config, answer=[f"{prefix}/hello", f"{prefix}/checkpoint/get", f"{prefix}/**"],
+                    linger_s=30.0)
+    time.sleep(6.0)  # its declarations are in before the worker asks anything
+    honest = Teacher.finish(t.start("worker1", config, worker_id="honest", join=[run_1], episodes=5))
+    assert honest["welcomed"] == {run_1: True} and honest["acked"][run_1] == 5, honest
+    report = Teacher.finish(rogue)
+    assert report["opened"] and report["queried"] == [], report
 
 
 @pytest.mark.slow
