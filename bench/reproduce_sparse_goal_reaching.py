@@ -82,7 +82,7 @@ def plot(groups: dict[str, list[Run]], path: Path) -> None:
 
 
 def table(groups: dict[str, list[Run]]) -> list[str]:
-    lines = ["| method | seeds | final success rate (%) | best mean success rate (%, at env steps) "
+    lines = ["| method | seeds | success rate at the last evaluation (%) | best mean success rate (%, at env steps) "
              "| median tolerance dealt, last interval | wall time per run |", "|---|---|---|---|---|---|"]
     for method, runs in groups.items():
         steps, success = success_curve(runs)
@@ -98,7 +98,8 @@ def table(groups: dict[str, list[Run]]) -> list[str]:
 
 def comparisons(groups: dict[str, list[Run]]) -> list[str]:
     """Welch tests of the success rate (final, and over the last evaluations) for each pair of methods."""
-    metrics = (("final success rate (percentage points)", lambda r: 100 * r.evaluations["success_rate"][-1]),
+    metrics = (("success rate at the last evaluation (percentage points)",
+                lambda r: 100 * r.evaluations["success_rate"][-1]),
                (f"mean success rate over the last {LAST_EVALUATIONS} evaluations (percentage points)",
                 lambda r: 100 * float(np.mean(r.evaluations["success_rate"][-LAST_EVALUATIONS:]))))
     return welch_lines(groups, metrics, PAIRS)
@@ -123,16 +124,20 @@ def section(results: Path, figures: Path, commit: str) -> list[str]:
     groups = by_method(runs)
     epochs = sorted({int(r.config["epochs"]) for r in runs})
     paper_steps = PRESET.epochs * PRESET.epoch_steps
+    last_epoch = min(r.evaluations["epoch"][-1] for r in runs)
+    last_steps = min(r.evaluations["env_steps"][-1] for r in runs)
+    eval_every = load_job(ROOT / CONFIG).evaluation.get("eval_every", PRESET.eval_every)
     figure = "sgr_success_tolerance.png"
     plot(groups, figures / figure)
     caption = f"`python bench/reproduce_sparse_goal_reaching.py` at commit {commit}, from the records in {results}/"
     return lines + [
         f"**A reduced budget, not the paper's:** {', '.join(str(e) for e in epochs)} epochs of "
         f"{PRESET.epoch_steps:,} env steps against the paper's {PRESET.epochs} × {PRESET.epoch_steps:,} = "
-        f"{paper_steps:,} ({max(epochs) * PRESET.epoch_steps / paper_steps:.0%} of it), sized in the header of "
+        f"{paper_steps:,} ({max(epochs) * PRESET.epoch_steps / paper_steps:.1%} of it), sized in the header of "
         f"{CONFIG}. Evaluations as the maze experiment's: 200 episodes of the stochastic policy on feasible "
-        "target goals (tolerance 0.05); intervals are 95 % t-intervals over seeds. Records made by "
-        f"`cpdrl sweep {CONFIG} --results {results}`.",
+        f"target goals (tolerance 0.05), every {eval_every} epochs before the epoch and none after the last, so "
+        f"the last is after epoch {last_epoch:.0f} ({last_steps:,.0f} env steps); intervals "
+        f"are 95 % t-intervals over seeds. Records made by `cpdrl sweep {CONFIG} --results {results}`.",
         "",
         *table(groups),
         "",

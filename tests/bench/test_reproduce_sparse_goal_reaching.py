@@ -64,10 +64,11 @@ def test_the_section_has_both_methods_the_welch_lines_and_the_missing_runs(resul
     assert lines[0] == SPARSE_GOAL_REACHING
     assert "| cp_drl | 2 | 35.0 ± " in text and "| currot | 2 | 55.0 ± " in text  # final rates in %
     assert "| 0.80 ± 0.00 |" in text and "| 0.40 ± 0.00 |" in text  # the last interval's median tolerance
-    assert "final success rate (percentage points), cp_drl − currot = -20.0, Welch t = " in text
+    assert "success rate at the last evaluation (percentage points), cp_drl − currot = -20.0, Welch t = " in text
     assert "cp_drl − random" not in text  # no records of random
     assert "`sparse_goal_reaching-random-s1`, `sparse_goal_reaching-random-s2`" in text  # the unfinished runs
-    assert "10 epochs of 10,000 env steps against the paper's 400 × 10,000 = 4,000,000 (2% of it)" in text
+    assert "10 epochs of 10,000 env steps against the paper's 400 × 10,000 = 4,000,000 (2.5% of it)" in text
+    assert "none after the last, so the last is after epoch 10 (100,000 env steps)" in text
     assert (tmp_path / "sgr_success_tolerance.png").stat().st_size > 10_000
     assert np.isfinite(float(text.split("Welch t = ")[1].split(",")[0]))
 
