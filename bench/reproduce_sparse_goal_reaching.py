@@ -135,8 +135,8 @@ def section(results: Path, figures: Path, commit: str) -> list[str]:
         f"{PRESET.epoch_steps:,} env steps against the paper's {PRESET.epochs} × {PRESET.epoch_steps:,} = "
         f"{paper_steps:,} ({max(epochs) * PRESET.epoch_steps / paper_steps:.1%} of it), sized in the header of "
         f"{CONFIG}. Evaluations as the maze experiment's: 200 episodes of the stochastic policy on feasible "
-        f"target goals (tolerance 0.05), every {eval_every} epochs before the epoch and none after the last, so "
-        f"the last is after epoch {last_epoch:.0f} ({last_steps:,.0f} env steps); intervals "
+        f"target goals (tolerance 0.05), after every {eval_every}th epoch of training from none on, and not after "
+        f"the last epoch, so the last is after {last_epoch:.0f} epochs ({last_steps:,.0f} env steps); intervals "
         f"are 95 % t-intervals over seeds. Records made by `cpdrl sweep {CONFIG} --results {results}`.",
         "",
         *table(groups),

@@ -68,7 +68,7 @@ def test_the_section_has_both_methods_the_welch_lines_and_the_missing_runs(resul
     assert "cp_drl − random" not in text  # no records of random
     assert "`sparse_goal_reaching-random-s1`, `sparse_goal_reaching-random-s2`" in text  # the unfinished runs
     assert "10 epochs of 10,000 env steps against the paper's 400 × 10,000 = 4,000,000 (2.5% of it)" in text
-    assert "none after the last, so the last is after epoch 10 (100,000 env steps)" in text
+    assert "not after the last epoch, so the last is after 10 epochs (100,000 env steps)" in text
     assert (tmp_path / "sgr_success_tolerance.png").stat().st_size > 10_000
     assert np.isfinite(float(text.split("Welch t = ")[1].split(",")[0]))
 
