@@ -53,7 +53,8 @@ class JobConfig:
     sac: dict[str, Any] = field(default_factory=dict)
     """SAC overrides (protocol.presets.SACSettings fields), e.g. learning_starts = 1000."""
     evaluation: dict[str, Any] = field(default_factory=dict)
-    """Evaluation overrides: eval_every, eval_episodes, eval_deterministic; epoch_steps (SAC presets)."""
+    """Evaluation overrides: eval_every, eval_episodes, eval_deterministic, eval_at_end; epoch_steps (SAC
+    presets)."""
     network: NetworkConfig = field(default_factory=NetworkConfig)
 
     def __post_init__(self) -> None:
@@ -145,6 +146,8 @@ def load_job(path: str | Path | None, overrides: dict[str, Any] | None = None) -
         data.update({k: v for k, v in (overrides or {}).items() if v is not None})
         job = JobConfig.from_dict(data)
         check_methods(job.methods, offered_only=True)
+        for spec in job.runs():  # its settings' types and values, here rather than in a worker
+            spec.resolved_preset()
         return job
     except OSError as error:
         raise SystemExit(f"{path}: {error.strerror}") from None

@@ -29,7 +29,7 @@ __all__ = [
     "MAX_CHECKPOINT_BYTES",
 ]
 
-PROTOCOL_VERSION = 6
+PROTOCOL_VERSION = 7
 SMALL_MESSAGE_BYTES = 64 * 1024
 MAX_TEXT_LEN = 256
 MAX_SIGNALS = 4  # learner signals per episode (e.g. PLR's value estimates), each one float per step

@@ -8,14 +8,17 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
+import types
 from dataclasses import asdict, dataclass, field, fields, replace
-from typing import Any
+from typing import Any, get_type_hints
 
 from protocol.keys import check_name
 from protocol.presets import PPOSettings, Preset, SACSettings, get_preset
 
 Primitive = str | int | float | bool
-PRESET_OVERRIDABLE = {"eval_every", "eval_episodes", "eval_deterministic", "epoch_steps"}  # epoch_steps: SAC only
+# epoch_steps: SAC only (a PPO epoch is one rollout)
+PRESET_OVERRIDABLE = {"eval_every", "eval_episodes", "eval_deterministic", "eval_at_end", "epoch_steps"}
 GROUPS = ("curriculum", "ppo", "sac", "overrides")
 
 
@@ -41,13 +44,19 @@ class RunSpec:
                                  f"{'non-negative' if name == 'seed' else 'positive'} int, not {value!r}")
         for group, settings in (("ppo", PPOSettings), ("sac", SACSettings)):
             known = {f.name for f in fields(settings)} - {"trunk", "hidden"}
-            for key in getattr(self, group):
+            hints = get_type_hints(settings)
+            for key, value in getattr(self, group).items():
                 if key not in known:
                     raise ValueError(f"run {self.run_id}: {group}.{key} is not a setting; known: {sorted(known)}")
-        for key in self.overrides:
+                _check_type(f"run {self.run_id}: {group}.{key}", value, hints[key])
+        hints = get_type_hints(Preset)
+        for key, value in self.overrides.items():
             if key not in PRESET_OVERRIDABLE:
                 raise ValueError(f"run {self.run_id}: preset.{key} cannot be overridden; "
                                  f"allowed: {sorted(PRESET_OVERRIDABLE)}")
+            _check_type(f"run {self.run_id}: preset.{key}", value, hints[key])
+            if type(value) is int and value < 1:
+                raise ValueError(f"run {self.run_id}: preset.{key} must be at least 1, not {value}")
 
     def resolved_preset(self) -> Preset:
         """The preset with this run's learner and protocol overrides; a PPO epoch is one rollout."""
@@ -91,3 +100,16 @@ def config_hash(config: dict[str, Any]) -> str:
     """16 hex digits identifying a resolved run config; checkpoints on both sides carry it."""
     return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]
 
+
+
+def _check_type(where: str, value: Any, hint: Any) -> None:
+    """A setting from a job file or a Welcome: of its field's type (an int where a float is asked is fine,
+    a bool never stands for a number), and a finite number."""
+    kinds = hint.__args__ if isinstance(hint, types.UnionType) else (hint,)
+    fits = {bool: type(value) is bool, int: type(value) is int, float: type(value) in (int, float),
+            str: type(value) is str}
+    if not any(fits.get(kind, False) for kind in kinds):
+        names = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
+        raise ValueError(f"{where} must be {' or '.join(names.get(kind, str(kind)) for kind in kinds)}, not {value!r}")
+    if type(value) is float and not math.isfinite(value):
+        raise ValueError(f"{where} must be finite, not {value!r}")

@@ -65,6 +65,43 @@ def test_bad_run_configs_are_refused_by_name(config, message):
         RunSpec.from_config(config)
 
 
+BASE = {"run_id": "x", "preset": "sparse_goal_reaching", "method": "random", "seed": 1, "epochs": 1}
+
+
+@pytest.mark.parametrize(
+    "setting, value, message",
+    [
+        ("preset.eval_every", "five", "preset.eval_every must be an integer, not 'five'"),
+        ("preset.eval_every", 0, "preset.eval_every must be at least 1, not 0"),
+        ("preset.eval_at_end", 1, "preset.eval_at_end must be true or false, not 1"),
+        ("preset.eval_deterministic", "yes", "preset.eval_deterministic must be true or false"),
+        ("sac.batch_size", 1.5, "sac.batch_size must be an integer, not 1.5"),
+        ("sac.batch_size", True, "sac.batch_size must be an integer, not True"),
+        ("sac.learning_rate", math.nan, "sac.learning_rate must be finite, not nan"),
+        ("sac.ent_coef", [0.1], "sac.ent_coef must be a number or a string"),
+        ("ppo.gamma", "0.9", "ppo.gamma must be a number, not '0.9'"),
+    ],
+)
+def test_a_learner_or_evaluation_setting_of_the_wrong_type_is_refused_by_name(setting, value, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        RunSpec.from_config({**BASE, setting: value})
+
+
+def test_fitting_settings_resolve_and_eval_at_end_can_be_asked_for():
+    spec = RunSpec.from_config({**BASE, "preset.eval_at_end": True, "sac.ent_coef": "auto", "sac.gamma": 1,
+                                "sac.learning_rate": 3e-4})
+    preset = spec.resolved_preset()
+    assert preset.eval_at_end is True and preset.sac.ent_coef == "auto" and preset.sac.gamma == 1
+
+
+def test_a_job_file_with_a_bad_evaluation_setting_stops_before_anything_starts(tmp_path):
+    path = tmp_path / "job.toml"
+    path.write_text('preset = "sparse_goal_reaching"\nmethods = ["random"]\n[evaluation]\neval_every = "five"\n')
+    with pytest.raises(SystemExit, match=rf"^{re.escape(str(path))}: run sparse_goal_reaching-random-s1: "
+                                         r"preset.eval_every must be an integer, not 'five'$"):
+        load_job(path)
+
+
 def test_sac_presets_keep_their_epoch_and_take_sac_overrides():
     spec = RunSpec("st-1", "stump_tracks_trivial", "cp_drl", 1, 2, sac={"learning_starts": 100},
                    overrides={"epoch_steps": 500})
