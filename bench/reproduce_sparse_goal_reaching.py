@@ -96,6 +96,41 @@ def table(groups: dict[str, list[Run]]) -> list[str]:
     return lines
 
 
+def steps_until_tolerance_below(run: Run, threshold: float) -> float:
+    """Env steps at the first teacher update whose particles' mean tolerance is below `threshold` (nan if
+    none was, or the method has no particles)."""
+    tolerance = run.metrics.get("curriculum/particle_mean_tolerance")
+    below = np.flatnonzero(tolerance < threshold) if tolerance is not None else np.array([])
+    return float(run.metrics["env_steps"][below[0]]) if below.size else np.nan
+
+
+def share_of_updates_cm_above_delta(run: Run) -> float:
+    """Of the teacher's updates, the share whose batch's mean causal misalignment alone exceeded delta:
+    there every context of the batch passed CURROT's performance constraint, whatever its success."""
+    cm, delta = run.metrics.get("cp_drl/causal_misalignment"), run.metrics.get("curriculum/delta")
+    return float(np.mean(cm > delta)) if cm is not None and delta is not None else np.nan
+
+
+def pace(groups: dict[str, list[Run]]) -> list[str]:
+    """How fast each curriculum went to the target's tolerance, per seed, and how often CM alone passed delta."""
+    def steps(value: float) -> str:
+        return "never" if np.isnan(value) else f"{value / 1e3:.0f}k"
+
+    lines = ["**The curricula's pace** (each run's metrics.csv, a row per teacher update): when the particles' "
+             "mean tolerance first fell below 1 and 0.1 (the target's is 0.05), and how many updates had a batch "
+             "whose mean CM alone exceeded δ.", "",
+             "| method | env steps until the particles' mean tolerance < 1 (per seed) | … < 0.1 "
+             "| updates with the batch's mean CM > δ |", "|---|---|---|---|"]
+    for method, runs in groups.items():
+        if "curriculum/particle_mean_tolerance" not in runs[0].metrics:
+            continue  # no particles (random)
+        shares = [share_of_updates_cm_above_delta(r) for r in runs]
+        share = "–" if np.isnan(shares).all() else ", ".join(f"{s:.0%}" for s in shares)
+        lines.append(f"| {method} | {', '.join(steps(steps_until_tolerance_below(r, 1.0)) for r in runs)} "
+                     f"| {', '.join(steps(steps_until_tolerance_below(r, 0.1)) for r in runs)} | {share} |")
+    return lines + [""] if len(lines) > 4 else []
+
+
 def comparisons(groups: dict[str, list[Run]]) -> list[str]:
     """Welch tests of the success rate (final, and over the last evaluations) for each pair of methods."""
     metrics = (("success rate at the last evaluation (percentage points)",
@@ -142,6 +177,7 @@ def section(results: Path, figures: Path, commit: str) -> list[str]:
         *table(groups),
         "",
         *comparisons(groups),
+        *pace(groups),
         *unfinished(runs),
         f"The paper: {PAPER}.",
         "",

@@ -39,6 +39,14 @@ def write_record(results: Path, method: str, seed: int, success: list[float], to
             start = episode * 1000
             writer.writerow([episode, episode, 0, 0.0, 0.0, tolerance if start < 50_000 else tolerance / 10, -1.0,
                              1000, False])
+    if method != "random":  # a teacher update every 10,000 steps, the particles' tolerance a tenth of the dealt one
+        with open(run_dir / "metrics.csv", "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(["env_steps", "curriculum/particle_mean_tolerance", "curriculum/delta",
+                             *(["cp_drl/causal_misalignment"] if method == "cp_drl" else [])])
+            for update in range(10):
+                cm = [1.0 if update < 4 else 0.1] if method == "cp_drl" else []
+                writer.writerow([update * 10_000, 20.0 / (update + 1) ** 2, 0.6, *cm])
     (run_dir / "record.json").write_text(json.dumps({"run_id": run_dir.name, "wall_time_s": 600.0}))
 
 
@@ -71,6 +79,9 @@ def test_the_section_has_both_methods_the_welch_lines_and_the_missing_runs(resul
     assert "not after the last epoch, so the last is after 10 epochs (100,000 env steps)" in text
     assert (tmp_path / "sgr_success_tolerance.png").stat().st_size > 10_000
     assert np.isfinite(float(text.split("Welch t = ")[1].split(",")[0]))
+    # tolerance 20 / (u + 1)^2: below 1 at update 4 (40k steps), never below 0.1 in 10; CM > 0.6 at 4 of 10
+    assert "| cp_drl | 40k, 40k | never, never | 40%, 40% |" in text
+    assert "| currot | 40k, 40k | never, never | – |" in text
 
 
 def test_without_records_the_section_says_how_to_make_them(tmp_path: Path) -> None:
