@@ -143,8 +143,9 @@ def welch_lines(groups: dict[str, list[Run]], metrics: tuple[tuple[str, Callable
                 lines.append(f"- {label}, {first} − {second}: too few seeds for a Welch test.")
                 continue
             difference, t, p, n_a, n_b = test
+            p_text = "p < 0.01" if p < 0.01 else f"p = {p:.2f}"  # two decimals would print 0.00
             lines.append(f"- {label}, {first} − {second} = {difference:+.1f}, Welch t = {t:.2f}, "
-                         f"p = {p:.2f} ({n_a} vs {n_b} seeds)")
+                         f"{p_text} ({n_a} vs {n_b} seeds)")
     return lines + [""] if lines else []
 
 
