@@ -170,8 +170,9 @@ def section(figures: Path, commit: str) -> list[str]:
             f"**A reduced budget, not the paper's:** {', '.join(str(e) for e in epochs)} epochs of "
             f"{epoch_steps(runs[0])} env steps ({', '.join(f'{s:,}' for s in sorted(steps))} steps per run) "
             f"against the paper's {PAPER_EPOCHS} × {PAPER_EPOCH_STEPS:,} = {PAPER_EPOCHS * PAPER_EPOCH_STEPS:,}. "
-            f"The budget is the largest at which two runs side by side finish within about 150 minutes "
-            f"on this 2-core machine (`python bench/sac_speed.py`, bench/results/sac_speed.json). Evaluation "
+            f"Both settings have the same budget, sized by `python bench/sac_speed.py` (bench/results/sac_speed.json) "
+            f"for two runs side by side to finish within about 150 minutes on this 2-core machine; the table's wall "
+            f"times say what the runs took. Evaluation "
             f"after every epoch (and before the first): the deterministic policy once on each of the 100 test "
             f"tasks; intervals are 95 % t-intervals over seeds. Records made by `cpdrl sweep "
             f"configs/stump_tracks_{setting}_reduced.toml --results {results_dir(setting)}`.",
