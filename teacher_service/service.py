@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import queue
 import threading
 import time
@@ -35,7 +34,7 @@ from protocol.runspec import RunSpec
 from teacher_service.learner_store import LearnerStore
 from teacher_service.leases import FINISHED_FILE, GRACE_S, OFFER_S, Finished, Leases
 from teacher_service.run_session import Outcome, RunSession
-from teacher_service.run_store import EpisodeLog, RunStore
+from teacher_service.run_store import EpisodeLog, RunStore, atomic_write
 from teacher_service.state_hash import state_digest
 
 log = logging.getLogger("cpdrl.teacher")
@@ -528,14 +527,12 @@ def _ack(run: HostedRun, worker: str, seqs: list[int], eval_epochs: list[int]) -
 
 
 def _write_finished(run: HostedRun, event: Finished) -> None:
-    """The run's FINISHED_FILE, written whole and renamed (its presence is what a waiting launcher reads)."""
-    path = run.store.dir / FINISHED_FILE
+    """The run's FINISHED_FILE, written whole, fsynced and renamed (its presence is what a waiting launcher
+    reads, so a crash must leave either none or all of it)."""
     record = {"run_id": event.run_id, "lease_id": event.lease_id, "pulling_worker": event.holder,
               "worker_id": event.worker, "wall_time_s": round(event.wall_time_s, 1),
               "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(record, indent=2))
-    os.replace(tmp, path)
+    atomic_write(run.store.dir / FINISHED_FILE, json.dumps(record, indent=2).encode())
 
 
 def _query_payload(query: Any) -> bytes:

@@ -248,6 +248,7 @@ def test_the_service_offers_confirms_and_marks_a_finished_run(tmp_path: Path):
         record = json.loads((tmp_path / "pm-1" / FINISHED_FILE).read_text())
         assert (record["run_id"], record["lease_id"], record["worker_id"], record["pulling_worker"]) == (
             "pm-1", lease, "c1", "w0")
+        assert not list((tmp_path / "pm-1").glob("*.tmp"))  # written aside and renamed, nothing left over
         assert service.runs["pm-1"].status(service.rejections + service.leases.counts["pm-1"]).rejections[
             "leases_finished"] == 1
         # Requests that cannot be read get typed refusals, counted.
