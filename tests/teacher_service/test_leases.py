@@ -3,6 +3,7 @@ TeacherService's loop with stand-in queries: offer, confirm by joining, the fini
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -222,7 +223,7 @@ def answer(service: TeacherService, kind: str, key: str, message, expect: str):
     return from_bytes(payload, expect, LIMITS)
 
 
-def test_the_service_offers_confirms_and_marks_a_finished_run(tmp_path: Path):
+def test_the_service_offers_confirms_and_marks_a_finished_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     specs = [RunSpec(run_id=f"pm-{i}", preset="point_mass", method="random", seed=i, epochs=1) for i in (1, 2)]
     lease_key = NamespaceKeys("ns").lease()
     keys = RunKeys("ns", "pm-1")
@@ -243,12 +244,13 @@ def test_the_service_offers_confirms_and_marks_a_finished_run(tmp_path: Path):
         # The child trains, finishes, its token goes, and its puller reports it finished.
         service.inbox.put(("alive", keys.alive_worker("c1", "2e"), zenoh.SampleKind.DELETE))
         service.step(timeout=1.0)
+        synced = fsynced_names(monkeypatch)
         report = LeaseRequest("w0", ["point_mass"], ended_lease=lease, ended="finished")
         assert answer(service, "lease", lease_key, report, "lease_offer").refusal == "nothing_waiting"  # pm-2: w1's
         record = json.loads((tmp_path / "pm-1" / FINISHED_FILE).read_text())
         assert (record["run_id"], record["lease_id"], record["worker_id"], record["pulling_worker"]) == (
             "pm-1", lease, "c1", "w0")
-        assert not list((tmp_path / "pm-1").glob("*.tmp"))  # written aside and renamed, nothing left over
+        assert f"{FINISHED_FILE}.tmp" in synced and not list((tmp_path / "pm-1").glob("*.tmp"))  # fsynced, renamed
         assert service.runs["pm-1"].status(service.rejections + service.leases.counts["pm-1"]).rejections[
             "leases_finished"] == 1
         # Requests that cannot be read get typed refusals, counted.
@@ -273,3 +275,16 @@ def test_the_service_offers_confirms_and_marks_a_finished_run(tmp_path: Path):
     finally:
         service.close()
         session.close()
+
+
+def fsynced_names(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """From now on, the name of every file and directory that os.fsync is called on (then the real fsync)."""
+    names: list[str] = []
+    real_fsync = os.fsync
+
+    def recording_fsync(fd: int) -> None:
+        names.append(os.path.basename(os.readlink(f"/proc/self/fd/{fd}")))
+        real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", recording_fsync)
+    return names
