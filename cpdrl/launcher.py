@@ -33,6 +33,7 @@ from pathlib import Path
 from cpdrl.chaos import LIFE_VARIABLE
 from cpdrl.config import JobConfig, load_job_json
 from cpdrl.records import export_record, has_record
+from cpdrl.wall_clock import WallClock
 from protocol.keys import NamespaceKeys
 from protocol.messages import Status, from_bytes, limits_for
 from protocol.presets import get_preset
@@ -72,7 +73,7 @@ class Launcher:
             spec.run_id: spec for spec in job.runs() if results is None or not has_record(results, spec.run_id)
         }
         self.skipped = [spec.run_id for spec in job.runs() if spec.run_id not in self.specs]
-        self.started: dict[str, float] = {}
+        self.clocks: dict[str, WallClock] = {}  # by run, from its first worker of this launch
         self.finished: list[str] = []
         self.failed: dict[str, str] = {}  # run -> why it was given up; the other runs go on
         self.listen = list(listen or [])
@@ -170,7 +171,8 @@ class Launcher:
                     return 1
                 while pending and len(self.workers) < self.job.workers:
                     run_id = pending.popleft()
-                    self.started[run_id] = time.monotonic()
+                    run_dir = self.out / run_id
+                    self.clocks[run_id] = WallClock.resumed(run_dir) if self.resume else WallClock(run_dir)
                     self.workers[run_id] = self._start(self.worker_command(self.specs[run_id]), run_id)
                 self._reap_workers(interrupted)
                 while not statuses.empty():
@@ -183,9 +185,11 @@ class Launcher:
                     self._collect_leased()
                 if time.monotonic() >= next_progress:
                     self.print_progress()
+                    self.save_clocks()
                     next_progress = time.monotonic() + PROGRESS_EVERY_S
                 interrupted.wait(0.2)
             if interrupted.is_set():
+                self.save_clocks()
                 print("cpdrl: interrupted; stopping the workers and the teacher (checkpoints are written)")
                 return 130
             self.print_progress()
@@ -244,7 +248,9 @@ class Launcher:
                 continue
             del self.workers[run_id]
             if code == 0:
-                self._finished(run_id, time.monotonic() - self.started[run_id])
+                clock = self.clocks[run_id]
+                clock.save()
+                self._finished(run_id, clock.elapsed(), clock.launches)
             elif interrupted.is_set():
                 continue  # it got the Ctrl-C too: not a crash to repair
             elif code == EXIT_REFUSED:
@@ -260,11 +266,19 @@ class Launcher:
                 self.failed[run_id] = f"its worker failed {MAX_RESTARTS + 1} times"
                 print(f"cpdrl: {run_id}: {self.failed[run_id]}; giving it up, the other runs go on", file=sys.stderr)
 
-    def _finished(self, run_id: str, wall: float) -> None:
+    def save_clocks(self) -> None:
+        """Each local run's wall time so far, into its run directory, once its teacher serves it (before
+        that, a fresh start's teacher may still be moving an earlier run directory aside)."""
+        for run_id in self.workers:
+            if run_id in self.status:
+                self.clocks[run_id].save()
+
+    def _finished(self, run_id: str, wall: float, launches: int | None = None) -> None:
         self.finished.append(run_id)
-        print(f"cpdrl: {run_id} finished in {wall / 60:.1f} min")
+        over = f" over {launches} launches" if launches and launches > 1 else ""
+        print(f"cpdrl: {run_id} finished in {wall / 60:.1f} min{over}")
         if self.results is not None:
-            print(f"cpdrl: record written to {export_record(self.out / run_id, self.results, wall)}")
+            print(f"cpdrl: record written to {export_record(self.out / run_id, self.results, wall, launches)}")
 
     def unsettled(self) -> list[str]:
         """The runs neither finished nor given up."""

@@ -40,9 +40,10 @@ def _moves(workers: Path) -> int:
         return sum(row["moved"] == "True" for row in csv.DictReader(f))
 
 
-def export_record(run_dir: Path, results: Path, wall_time_s: float) -> Path:
+def export_record(run_dir: Path, results: Path, wall_time_s: float, launches: int | None = None) -> Path:
     """Copy the small files of a finished run into results/<run_id>/ and write record.json last
-    (its presence marks the record complete, so an interrupted export is redone)."""
+    (its presence marks the record complete, so an interrupted export is redone). `launches`: how many
+    launches (a job stopped and resumed) the wall time adds up, where the launcher knows it."""
     target = results / run_dir.name
     target.mkdir(parents=True, exist_ok=True)
     for name in ("config.json", "metrics.csv", "evaluations.csv", "workers.csv"):
@@ -55,6 +56,7 @@ def export_record(run_dir: Path, results: Path, wall_time_s: float) -> Path:
     record: dict[str, Any] = {
         "run_id": run_dir.name,
         "wall_time_s": round(wall_time_s, 1),
+        **({"launches": launches} if launches is not None else {}),
         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "commit": current_commit(),
         "moves": _moves(run_dir / "workers.csv"),

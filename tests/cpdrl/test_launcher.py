@@ -1,4 +1,5 @@
 """`cpdrl run` as a user runs it: separate processes, a worker that dies is replaced, Ctrl-C stops all."""
+import json
 import os
 import signal
 import subprocess
@@ -6,6 +7,7 @@ import time
 
 import pytest
 
+from cpdrl.wall_clock import WALL_FILE
 from tests.service_helpers import cpdrl_command, read_log_records, wait_until
 
 pytestmark = pytest.mark.slow
@@ -98,6 +100,8 @@ def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
         if first.poll() is None:
             os.killpg(first.pid, signal.SIGKILL)
     applied_before = len(read_log_records(run_dir))
+    first_wall = json.loads((run_dir / WALL_FILE).read_text())
+    assert first_wall["launches"] == 1 and first_wall["wall_time_s"] > 0
     log = open(tmp_path / "resume.log", "w")
     second = subprocess.run(cpdrl_command("run", job, "--resume"), stdout=log, stderr=subprocess.STDOUT, timeout=300)
     log.close()
@@ -107,6 +111,10 @@ def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
     assert [r.seq for r in records] == list(range(len(records))) and len({r.worker_id for r in records}) == 1
     assert len({r.context_id for r in records}) == len(records)
     assert not (tmp_path / "runs" / f"{run_id}.previous").exists()  # resumed in place, not restarted
+    wall = json.loads((run_dir / WALL_FILE).read_text())  # the whole run's, not the second launch's
+    assert wall["launches"] == 2 and wall["wall_time_s"] > first_wall["wall_time_s"]
+    assert f"{run_id} finished in" in (tmp_path / "resume.log").read_text()
+    assert "over 2 launches" in (tmp_path / "resume.log").read_text()
 
 
 def test_a_run_failing_on_the_teacher_stops_alone_and_the_others_finish(tmp_path):
