@@ -53,7 +53,8 @@ def unfinished(setting: str, runs: list[Run]) -> list[str]:
         return []
     return [f"**Unfinished:** {len(runs)} of {len(runs) + len(missing)} runs recorded; not yet run: "
             f"{', '.join(f'`{m}`' for m in missing)}. The same sweep command runs them, skipping the recorded "
-            "ones, one pair at a time with `--methods` and `--seeds`.", ""]
+            "ones; on 2 cores one run at a time (`--methods`, `--seeds`), each with its own `--out` so that it "
+            "can be resumed alone.", ""]
 
 
 def epoch_steps(run: Run) -> int:
