@@ -33,7 +33,6 @@ from pathlib import Path
 from cpdrl.chaos import LIFE_VARIABLE
 from cpdrl.config import JobConfig, load_job_json
 from cpdrl.records import export_record, has_record
-from cpdrl.wall_clock import WallClock
 from protocol.keys import NamespaceKeys
 from protocol.messages import Status, from_bytes, limits_for
 from protocol.presets import get_preset
@@ -41,6 +40,7 @@ from protocol.runspec import RunSpec
 from protocol.zenoh_config import build_config, open_session
 from student_worker import EXIT_REFUSED
 from teacher_service.leases import FINISHED_FILE
+from teacher_service.wall_clock import WallClock
 
 MAX_RESTARTS = 20
 PROGRESS_EVERY_S = 10.0
@@ -294,7 +294,10 @@ class Launcher:
                 continue
             marker = self.out / run_id / FINISHED_FILE
             if marker.exists():
-                self._finished(run_id, float(json.loads(marker.read_text()).get("wall_time_s", 0.0)))
+                finished = json.loads(marker.read_text())
+                launches = finished.get("launches")  # an older teacher wrote none
+                self._finished(run_id, float(finished.get("wall_time_s", 0.0)),
+                               launches if isinstance(launches, int) else None)
             elif status.failed:
                 self.failed[run_id] = f"failed on the teacher: {status.failed}"
                 print(f"cpdrl: {run_id} {self.failed[run_id]}; the other runs go on", file=sys.stderr)

@@ -56,15 +56,18 @@ class Finished:
     lease_id: str
     holder: str
     worker: str
-    wall_time_s: float  # from the run's first confirmed lease to the report
+    wall_time_s: float  # from the run's first confirmed lease to the report, earlier teachers' time included
+    launches: int  # the teachers that timed it, this one included
 
 
 class Leases:
     def __init__(
         self, runs: Mapping[str, str], offer_s: float = OFFER_S, grace_s: float = GRACE_S,
         max_releases: int = MAX_RELEASES, nonce: str | None = None,
+        earlier: Mapping[str, tuple[float, int]] | None = None,
     ) -> None:
-        """`runs`: run id -> preset, in job order (the order runs are offered in)."""
+        """`runs`: run id -> preset, in job order (the order runs are offered in). `earlier`: run id ->
+        (seconds, teachers) that earlier teachers timed it (a resumed job's `wall_clock.saved_wall`)."""
         self.presets = dict(runs)
         self.offer_s, self.grace_s, self.max_releases = offer_s, grace_s, max_releases
         self.nonce = nonce or secrets.token_hex(4)  # this teacher's lease ids: <nonce>-<n>
@@ -73,7 +76,8 @@ class Leases:
         self.ended: dict[str, str] = {}  # this teacher's lease ids that expired or ended -> their run
         self.finished: set[str] = set()
         self.releases: Counter[str] = Counter()
-        self.first_confirmed: dict[str, float] = {}
+        self.first_confirmed: dict[str, float] = {}  # by run: when this teacher started timing it
+        self.earlier = dict(earlier or {})
         self.counts: defaultdict[str, Counter[str]] = defaultdict(Counter)  # per run, for its Status
         self.just_finished: list[Finished] = []  # drained by the service (`take_events`)
         self.given_up: list[str] = []
@@ -140,7 +144,18 @@ class Leases:
         self.finished.add(lease.run_id)
         self.counts[lease.run_id]["leases_finished"] += 1
         started = self.first_confirmed.get(lease.run_id, now)
-        self.just_finished.append(Finished(lease.run_id, lease.lease_id, lease.holder, lease.worker, now - started))
+        earlier_s, launches = self.earlier.get(lease.run_id, (0.0, 0))
+        self.just_finished.append(Finished(lease.run_id, lease.lease_id, lease.holder, lease.worker,
+                                           earlier_s + now - started, launches + 1))
+
+    def wall_times(self, now: float) -> dict[str, tuple[float, int]]:
+        """Run id -> (seconds, teachers) for each run this teacher times and that is not finished yet."""
+        times = {}
+        for run_id, started in self.first_confirmed.items():
+            if run_id not in self.finished:
+                earlier_s, launches = self.earlier.get(run_id, (0.0, 0))
+                times[run_id] = (earlier_s + now - started, launches + 1)
+        return times
 
     def _release(self, run_id: str, count: str) -> None:
         self.counts[run_id][count] += 1

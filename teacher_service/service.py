@@ -36,6 +36,7 @@ from teacher_service.leases import FINISHED_FILE, GRACE_S, OFFER_S, Finished, Le
 from teacher_service.run_session import Outcome, RunSession
 from teacher_service.run_store import EpisodeLog, RunStore, atomic_write
 from teacher_service.state_hash import state_digest
+from teacher_service.wall_clock import SAVE_EVERY_S, save_wall, saved_wall
 
 log = logging.getLogger("cpdrl.teacher")
 BLOCK, RELIABLE = zenoh.CongestionControl.BLOCK, zenoh.Reliability.RELIABLE
@@ -159,7 +160,10 @@ class TeacherService:
                 replayed = run.resume()
                 log.warning("run %s resumed at %d applied episodes (%d replayed from the log)",
                             run_id, run.session.dealer.applied, replayed)
-        self.leases = Leases({s.run_id: s.preset for s in specs}, offer_s=lease_offer_s, grace_s=lease_grace_s)
+        # A pulling worker's run is timed here; a resumed teacher counts on from the time saved by the last.
+        earlier = {run_id: saved_wall(self.runs[run_id].store.dir) for run_id in started} if resume else {}
+        self.leases = Leases({s.run_id: s.preset for s in specs}, offer_s=lease_offer_s, grace_s=lease_grace_s,
+                             earlier=earlier)
         for run_id, run in self.runs.items():
             if (run.store.dir / FINISHED_FILE).exists():  # a resumed job: finished before, never leased again
                 self.leases.mark_finished(run_id)
@@ -212,13 +216,16 @@ class TeacherService:
     # -- the loop --------------------------------------------------------------------------------
 
     def serve(self, stop: threading.Event) -> None:
-        next_status = 0.0
+        next_status = next_wall = 0.0
         try:
             while not stop.is_set():
                 self.step(timeout=0.1)
                 if time.monotonic() >= next_status:
                     self.publish_status()
                     next_status = time.monotonic() + self.status_period
+                if time.monotonic() >= next_wall:
+                    self.save_wall_times()
+                    next_wall = time.monotonic() + SAVE_EVERY_S
         finally:
             self.close()
 
@@ -497,7 +504,16 @@ class TeacherService:
                 status = run.status(counts)
             run.status_publisher.put(to_bytes(status))
 
+    def save_wall_times(self) -> None:
+        """Each leased run's wall time so far, into its run directory, for a teacher started after this one."""
+        for run_id, (seconds, launches) in self.leases.wall_times(time.monotonic()).items():
+            try:
+                save_wall(self.runs[run_id].store.dir, seconds, launches)
+            except OSError as error:  # a statistic: the run itself goes on (a full disk fails it elsewhere)
+                log.warning("run %s: its wall time was not saved: %s", run_id, error)
+
     def close(self) -> None:
+        self.save_wall_times()
         for run in self.runs.values():
             try:
                 if not run.failed:  # a failed run's state may be half updated: its last checkpoint stands
@@ -530,7 +546,7 @@ def _write_finished(run: HostedRun, event: Finished) -> None:
     """The run's FINISHED_FILE, written whole, fsynced and renamed (its presence is what a waiting launcher
     reads, so a crash must leave either none or all of it)."""
     record = {"run_id": event.run_id, "lease_id": event.lease_id, "pulling_worker": event.holder,
-              "worker_id": event.worker, "wall_time_s": round(event.wall_time_s, 1),
+              "worker_id": event.worker, "wall_time_s": round(event.wall_time_s, 1), "launches": event.launches,
               "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     atomic_write(run.store.dir / FINISHED_FILE, json.dumps(record, indent=2).encode())
 

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from cpdrl.wall_clock import WALL_FILE
+from teacher_service.wall_clock import WALL_FILE
 from tests.service_helpers import cpdrl_command, read_log_records, wait_until
 
 pytestmark = pytest.mark.slow

@@ -8,6 +8,7 @@ import csv
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import threading
@@ -23,6 +24,7 @@ from protocol.keys import NamespaceKeys, RunKeys
 from protocol.messages import Hello, LeaseOffer, LeaseRequest, Welcome, from_bytes, limits_for, to_bytes
 from protocol.presets import POINT_MASS
 from teacher_service.leases import FINISHED_FILE
+from teacher_service.wall_clock import saved_wall
 from tests.service_helpers import (
     SPAWNED,
     client_session,
@@ -197,6 +199,30 @@ def test_sweep_listen_with_one_pulling_worker_second_run_equals_in_process(tmp_p
     in_process = [row["state_hash"] for row in record.updates]
     assert len(in_process) >= 3
     assert service == in_process
+
+
+def test_a_leased_run_is_timed_on_by_the_teacher_started_again_after_a_kill(tmp_path):
+    """The teacher of `cpdrl sweep --listen` is killed (SIGKILL) while a pulling worker trains the run; the
+    launcher starts it again with --resume and the child rejoins. The record's wall time is the whole run's:
+    it counts on from the time the first teacher saved, over 2 teachers."""
+    config, job = two_runs(tmp_path, f"wall{os.getpid()}", seeds=(1,), epochs=8)
+    (spec,) = job.runs()
+    run_dir, results = Path(job.out) / spec.run_id, tmp_path / "results"
+    endpoint = free_endpoint()
+    sweep = sweep_process(config, endpoint, results, tmp_path)
+    puller = puller_process(job, endpoint, tmp_path, "puller")
+    wait_until(lambda: saved_wall(run_dir)[1] == 1, 240, "the first teacher's saved wall time")
+    saved_s, _ = saved_wall(run_dir)
+    teachers = subprocess.run(["pgrep", "-f", f"teacher --job-json {job.out}/job.json"], capture_output=True,
+                              text=True).stdout.split()
+    assert len(teachers) == 1
+    os.kill(int(teachers[0]), signal.SIGKILL)
+    wait_ok(puller, tmp_path / "puller.log", timeout=240)
+    wait_ok(sweep, tmp_path / "sweep.log", timeout=60)
+    assert "teacher 0 was killed (signal 9); starting it again with --resume" in (tmp_path / "sweep.log").read_text()
+    record = json.loads((results / spec.run_id / "record.json").read_text())
+    assert record["launches"] == 2 and record["wall_time_s"] > saved_s
+    assert len((run_dir / "evaluations.csv").read_text().splitlines()) - 1 == job.epochs
 
 
 @pytest.fixture

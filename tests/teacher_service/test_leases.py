@@ -17,6 +17,7 @@ from protocol.runspec import RunSpec
 from protocol.zenoh_config import build_config, open_session
 from teacher_service.leases import FINISHED_FILE, Leases
 from teacher_service.service import TeacherService
+from teacher_service.wall_clock import WALL_FILE, saved_wall
 from tests.service_helpers import free_endpoint
 from tests.teacher_service.stand_ins import Query
 
@@ -104,11 +105,23 @@ def test_a_finished_run_is_never_offered_again_and_the_job_ends_when_all_are_don
     assert after.run_id == "pm-b"  # pm-a is done, pm-b is next
     (finished,), given_up = rules.take_events()
     assert (finished.run_id, finished.worker, finished.holder, given_up) == ("pm-a", "w1-child", "w1", [])
-    assert finished.wall_time_s == pytest.approx(48.1)
+    assert finished.wall_time_s == pytest.approx(48.1) and finished.launches == 1
     assert all(a.run_id != "pm-a" for a in (ask(rules, f"x{i}", now=1e5 + i) for i in range(5)))
     # The job is done once every run is finished or failed, and says so to whoever asks.
     assert ask(rules, "w9", now=1e5, failed={"pm-b"}).refusal == "nothing_waiting"  # st-c is leased
     assert ask(rules, "w9", now=1e5, failed={"pm-b", "st-c"}).refusal == "job_done"
+
+
+def test_a_resumed_teacher_times_a_run_on_from_the_earlier_teachers_time():
+    rules = leases(earlier={"pm-a": (3600.0, 1)})
+    offer = ask(rules, "w1", now=0.0)
+    confirm(rules, offer, "w1-child", now=2.0)  # its child rejoins this teacher
+    assert rules.wall_times(now=12.0) == {"pm-a": (pytest.approx(3610.0), 2)}
+    rules.worker_left(offer.run_id, "w1-child", now=50.0)
+    ask(rules, "w1", now=50.0, ended=(offer.lease_id, "finished"))
+    (finished,), _ = rules.take_events()
+    assert finished.wall_time_s == pytest.approx(3648.0) and finished.launches == 2
+    assert rules.wall_times(now=60.0) == {}  # finished: no longer timed
 
 
 def test_a_released_run_is_offered_again_and_given_up_after_max_releases():
@@ -241,6 +254,8 @@ def test_the_service_offers_confirms_and_marks_a_finished_run(tmp_path: Path, mo
         assert answer(service, "hello", keys.hello, Hello("c1", "pm-1", "point_mass", "2e", lease_id=lease),
                       "welcome").accepted
         assert service.runs["pm-1"].session.worker == "c1"
+        service.save_wall_times()  # what the loop does every SAVE_EVERY_S: for the next teacher's count
+        assert saved_wall(tmp_path / "pm-1")[1] == 1 and not (tmp_path / "pm-2" / WALL_FILE).exists()  # not joined
         # The child trains, finishes, its token goes, and its puller reports it finished.
         service.inbox.put(("alive", keys.alive_worker("c1", "2e"), zenoh.SampleKind.DELETE))
         service.step(timeout=1.0)
@@ -250,6 +265,7 @@ def test_the_service_offers_confirms_and_marks_a_finished_run(tmp_path: Path, mo
         record = json.loads((tmp_path / "pm-1" / FINISHED_FILE).read_text())
         assert (record["run_id"], record["lease_id"], record["worker_id"], record["pulling_worker"]) == (
             "pm-1", lease, "c1", "w0")
+        assert record["launches"] == 1 and record["wall_time_s"] >= 0
         assert f"{FINISHED_FILE}.tmp" in synced and not list((tmp_path / "pm-1").glob("*.tmp"))  # fsynced, renamed
         assert service.runs["pm-1"].status(service.rejections + service.leases.counts["pm-1"]).rejections[
             "leases_finished"] == 1

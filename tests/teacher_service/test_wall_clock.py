@@ -1,13 +1,14 @@
-"""A run's wall time adds up over the launches that trained it (a job stopped and resumed)."""
+"""A run's wall time adds up over the processes that timed it (a job resumed, a teacher started again)."""
 import json
 
 import pytest
 
-from cpdrl.wall_clock import WALL_FILE, WallClock
+from teacher_service.wall_clock import WALL_FILE, WallClock, save_wall, saved_wall
 
 
 def test_a_resumed_launch_counts_on_from_the_saved_time(tmp_path):
-    (tmp_path / WALL_FILE).write_text(json.dumps({"wall_time_s": 3600.0, "launches": 2}))
+    save_wall(tmp_path, 3600.04, 2)
+    assert saved_wall(tmp_path) == (3600.0, 2)
     clock = WallClock.resumed(tmp_path)
     assert clock.launches == 3 and 3600.0 <= clock.elapsed() < 3660.0
     clock.save()
@@ -17,6 +18,7 @@ def test_a_resumed_launch_counts_on_from_the_saved_time(tmp_path):
 
 
 def test_a_run_without_a_saved_time_starts_from_zero(tmp_path):
+    assert saved_wall(tmp_path) == (0.0, 0)
     clock = WallClock.resumed(tmp_path)
     assert clock.launches == 1 and clock.elapsed() < 60.0
 
@@ -29,8 +31,7 @@ def test_a_run_without_a_saved_time_starts_from_zero(tmp_path):
 ])
 def test_an_unreadable_saved_time_is_reported_and_set_aside(tmp_path, capsys, saved, field):
     (tmp_path / WALL_FILE).write_text(json.dumps(saved))
-    clock = WallClock.resumed(tmp_path)
-    assert clock.launches == 1 and clock.elapsed() < 60.0
+    assert saved_wall(tmp_path) == (0.0, 0)
     assert field in capsys.readouterr().err
 
 
