@@ -43,7 +43,7 @@ def _moves(workers: Path) -> int:
 def export_record(run_dir: Path, results: Path, wall_time_s: float, launches: int | None = None) -> Path:
     """Copy the small files of a finished run into results/<run_id>/ and write record.json last
     (its presence marks the record complete, so an interrupted export is redone). `launches`: how many
-    launches (a job stopped and resumed) the wall time adds up, where the launcher knows it."""
+    timers the wall time adds up (launches of a job stopped and resumed, or a leased run's teachers), where known."""
     target = results / run_dir.name
     target.mkdir(parents=True, exist_ok=True)
     for name in ("config.json", "metrics.csv", "evaluations.csv", "workers.csv"):

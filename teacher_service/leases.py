@@ -143,19 +143,17 @@ class Leases:
     def _finish(self, lease: Lease, now: float) -> None:
         self.finished.add(lease.run_id)
         self.counts[lease.run_id]["leases_finished"] += 1
-        started = self.first_confirmed.get(lease.run_id, now)
-        earlier_s, launches = self.earlier.get(lease.run_id, (0.0, 0))
         self.just_finished.append(Finished(lease.run_id, lease.lease_id, lease.holder, lease.worker,
-                                           earlier_s + now - started, launches + 1))
+                                           *self._wall_time(lease.run_id, now)))
 
     def wall_times(self, now: float) -> dict[str, tuple[float, int]]:
         """Run id -> (seconds, teachers) for each run this teacher times and that is not finished yet."""
-        times = {}
-        for run_id, started in self.first_confirmed.items():
-            if run_id not in self.finished:
-                earlier_s, launches = self.earlier.get(run_id, (0.0, 0))
-                times[run_id] = (earlier_s + now - started, launches + 1)
-        return times
+        return {run_id: self._wall_time(run_id, now) for run_id in self.first_confirmed if run_id not in self.finished}
+
+    def _wall_time(self, run_id: str, now: float) -> tuple[float, int]:
+        """(seconds, teachers): earlier teachers' time and this one's since it first confirmed the run."""
+        earlier_s, launches = self.earlier.get(run_id, (0.0, 0))
+        return earlier_s + now - self.first_confirmed.get(run_id, now), launches + 1
 
     def _release(self, run_id: str, count: str) -> None:
         self.counts[run_id][count] += 1

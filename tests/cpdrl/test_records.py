@@ -30,7 +30,7 @@ def test_export_keeps_the_small_files_and_marks_completion_last(tmp_path):
     assert gzip.open(target / "trace.csv.gz", "rt").read() == "episode,gate_pos\n0,1.0\n"
     record = json.loads((target / "record.json").read_text())
     assert record["wall_time_s"] == 600.0 and record["run_id"] == run_dir.name
-    assert "launches" not in record  # not known (a pulling worker's run)
+    assert "launches" not in record  # not known (a leased run's finished.json from an older teacher)
     resumed = json.loads((export_record(run_dir, results, 900.0, launches=2) / "record.json").read_text())
     assert resumed["wall_time_s"] == 900.0 and resumed["launches"] == 2
 
