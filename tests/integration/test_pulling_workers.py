@@ -204,14 +204,18 @@ def test_sweep_listen_with_one_pulling_worker_second_run_equals_in_process(tmp_p
 def test_a_leased_run_is_timed_on_by_the_teacher_started_again_after_a_kill(tmp_path):
     """The teacher of `cpdrl sweep --listen` is killed (SIGKILL) while a pulling worker trains the run; the
     launcher starts it again with --resume and the child rejoins. The record's wall time is the whole run's:
-    it counts on from the time the first teacher saved, over 2 teachers."""
-    config, job = two_runs(tmp_path, f"wall{os.getpid()}", seeds=(1,), epochs=8)
+    it counts on from the time the first teacher saved, over 2 teachers. The run is long (40 epochs, about
+    a second each here) so that it is still training when the first teacher saves, which it does every
+    SAVE_EVERY_S: with 8 epochs, an idle machine finished it before the first save."""
+    config, job = two_runs(tmp_path, f"wall{os.getpid()}", seeds=(1,), epochs=40)
     (spec,) = job.runs()
     run_dir, results = Path(job.out) / spec.run_id, tmp_path / "results"
     endpoint = free_endpoint()
     sweep = sweep_process(config, endpoint, results, tmp_path)
     puller = puller_process(job, endpoint, tmp_path, "puller")
-    wait_until(lambda: saved_wall(run_dir)[1] == 1, 240, "the first teacher's saved wall time")
+    wait_until(lambda: saved_wall(run_dir)[1] == 1 or (run_dir / FINISHED_FILE).exists(), 240,
+               "the first teacher's saved wall time")
+    assert not (run_dir / FINISHED_FILE).exists(), "the run finished before its first teacher saved its wall time"
     saved_s, _ = saved_wall(run_dir)
     teachers = subprocess.run(["pgrep", "-f", f"teacher --job-json {job.out}/job.json"], capture_output=True,
                               text=True).stdout.split()
