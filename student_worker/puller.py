@@ -8,9 +8,10 @@ puller, with a LeaseRequest, until one offers a run; an offer names a run and a 
 and the puller starts the child process `child_command(offer)` names (with subprocess, never a fork of
 this process: STACK.md), e.g. `python -m cpdrl worker --run RUN --lease LEASE ...`, which confirms the
 lease by joining the run with it and trains it. One run per process, so no torch, numpy or SB3 state of
-one run reaches the next. When the child exits, the next LeaseRequest reports how: `finished` on exit 0
-(it trained the run and had everything acknowledged), else `released` (the run is offered again). This
-module imports no learner: the puller stays small.
+one run reaches the next. When the child exits, the puller reports how to the teacher that offered the
+lease, before it asks any teacher for more: `finished` on exit 0 (it trained the run and had everything
+acknowledged), else `released` (the run is offered again). This module imports no learner: the puller
+stays small.
 """
 from __future__ import annotations
 
@@ -52,11 +53,11 @@ class Ended(NamedTuple):
 
 
 class Round(NamedTuple):
-    """One round of asking the teachers: the report still to make, the offering teacher and its offer
-    (None when none offered), the others' refusals by teacher (none: no teacher answered), and how many
-    teachers there were."""
+    """One round of asking the teachers: the reports still to make (by teacher: those that did not
+    answer), the offering teacher and its offer (None when none offered), the others' refusals by
+    teacher (none: no teacher answered), and how many teachers there were."""
 
-    ended: Ended | None
+    unreported: dict[str, Ended]
     teacher: str | None
     offer: LeaseOffer | None
     refusals: dict[str, LeaseOffer]
@@ -121,37 +122,43 @@ class PullingWorker:
                                     f"cannot understand the teacher's lease offer: {error}") from None
         return None
 
-    def next_offer(self, ended: Ended | None) -> Round:
-        """Ask the teachers in turn until one offers a run, reporting `ended` to the teacher it came from."""
-        refusals: dict[str, LeaseOffer] = {}
+    def next_offer(self, unreported: dict[str, Ended]) -> Round:
+        """Report each ended lease to the teacher it came from (a request for nothing), then ask the
+        teachers in turn until one offers a run. The reports go first: were another teacher's offer taken
+        first, a report would wait out that whole run, its lease would be lost meanwhile, and a finished
+        run be trained again."""
         teachers = self.teachers()
+        unreported = dict(unreported)
         for teacher in teachers:
-            report = (ended.lease_id, ended.how) if ended is not None and ended.teacher == teacher else ("", "")
-            answer = self.ask(teacher, LeaseRequest(self.worker_id, list(self.presets), *report))
+            ended = unreported.get(teacher)
+            report = LeaseRequest(self.worker_id, [], ended.lease_id, ended.how) if ended is not None else None
+            if report is not None and self.ask(teacher, report) is not None:
+                del unreported[teacher]
+        refusals: dict[str, LeaseOffer] = {}
+        for teacher in teachers:
+            answer = self.ask(teacher, LeaseRequest(self.worker_id, list(self.presets)))
             if answer is None:
                 continue
-            if report[0]:
-                ended = None
             if answer.accepted:
-                return Round(ended, teacher, answer, refusals, len(teachers))
+                return Round(unreported, teacher, answer, refusals, len(teachers))
             refusals[teacher] = answer
-        return Round(ended, None, None, refusals, len(teachers))
+        return Round(unreported, None, None, refusals, len(teachers))
 
     def run(self) -> int:
         """Lease, train, report, until the job is done (0): every teacher of the job says so. Interrupted:
         130, after stopping the child and releasing its lease. A teacher refusing this worker:
         EXIT_REFUSED. No teacher answering for `teacher_timeout_s`, or children failing `max_failures`
         times in a row: 1."""
-        ended: Ended | None = None  # how the last lease ended: reported to its teacher with the next request
+        unreported: dict[str, Ended] = {}  # by teacher: how its last lease to this worker ended, not yet told
         last_answer = time.monotonic()
         failures = 0
         while not self.stop.is_set():
             try:
-                asked = self.next_offer(ended)
+                asked = self.next_offer(unreported)
             except WorkerRefused as refusal:
                 self.say(str(refusal))
                 return EXIT_REFUSED
-            ended, teacher, offer = asked.ended, asked.teacher, asked.offer
+            unreported, teacher, offer = asked.unreported, asked.teacher, asked.offer
             if offer is None:
                 if asked.refusals:
                     last_answer = time.monotonic()
@@ -174,18 +181,18 @@ class PullingWorker:
                      "training it in a new process")
             code = self.train(offer)
             self.served.append((offer.run_id, code))
-            ended = Ended(teacher, offer.lease_id, "finished" if code == 0 else "released")
+            unreported[teacher] = Ended(teacher, offer.lease_id, "finished" if code == 0 else "released")
             if self.stop.is_set():
                 break
             self.say(f"run {offer.run_id} {'finished' if code == 0 else f'released: its worker exited {code}'}")
             failures = 0 if code in (0, EXIT_REFUSED) else failures + 1  # a refusal is the lease's, not the host's
             if failures >= self.max_failures:
                 self.say(f"{failures} runs in a row failed on this host; stopping")
-                self._report(ended)
+                self._report(unreported)
                 return EXIT_FAILED
             if code != 0:
                 self.stop.wait(self.poll_s)
-        self._report(ended)
+        self._report(unreported)
         self.say("interrupted; stopped")
         return EXIT_INTERRUPTED
 
@@ -204,10 +211,10 @@ class PullingWorker:
                         child.kill()
                         return child.wait()
 
-    def _report(self, ended: Ended | None) -> None:
-        """Tell the teacher how the last lease ended, asking for nothing more (best effort: unreported,
-        the lease runs out by itself)."""
-        if ended is not None:
+    def _report(self, unreported: dict[str, Ended]) -> None:
+        """Tell each teacher how its last lease ended, asking for nothing more (best effort: unreported,
+        a lease runs out by itself)."""
+        for ended in unreported.values():
             try:
                 self.ask(ended.teacher, LeaseRequest(self.worker_id, [], ended.lease_id, ended.how))
             except (WorkerRefused, zenoh.ZError):
