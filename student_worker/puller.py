@@ -45,9 +45,9 @@ EXIT_INTERRUPTED = 130
 
 
 class Ended(NamedTuple):
-    """How a lease ended, to be reported to the teacher that offered it."""
+    """How a lease ended, to be reported to the teacher that offered it (kept under that teacher's
+    name)."""
 
-    teacher: str
     lease_id: str
     how: str  # finished | released
 
@@ -130,9 +130,7 @@ class PullingWorker:
         teachers = self.teachers()
         unreported = dict(unreported)
         for teacher in teachers:
-            ended = unreported.get(teacher)
-            report = LeaseRequest(self.worker_id, [], ended.lease_id, ended.how) if ended is not None else None
-            if report is not None and self.ask(teacher, report) is not None:
+            if teacher in unreported and self.ask(teacher, self._report_request(unreported[teacher])) is not None:
                 del unreported[teacher]
         refusals: dict[str, LeaseOffer] = {}
         for teacher in teachers:
@@ -181,7 +179,7 @@ class PullingWorker:
                      "training it in a new process")
             code = self.train(offer)
             self.served.append((offer.run_id, code))
-            unreported[teacher] = Ended(teacher, offer.lease_id, "finished" if code == 0 else "released")
+            unreported[teacher] = Ended(offer.lease_id, "finished" if code == 0 else "released")
             if self.stop.is_set():
                 break
             self.say(f"run {offer.run_id} {'finished' if code == 0 else f'released: its worker exited {code}'}")
@@ -211,11 +209,15 @@ class PullingWorker:
                         child.kill()
                         return child.wait()
 
+    def _report_request(self, ended: Ended) -> LeaseRequest:
+        """A request for nothing that tells a teacher how its lease ended."""
+        return LeaseRequest(self.worker_id, [], ended.lease_id, ended.how)
+
     def _report(self, unreported: dict[str, Ended]) -> None:
         """Tell each teacher how its last lease ended, asking for nothing more (best effort: unreported,
         a lease runs out by itself)."""
-        for ended in unreported.values():
+        for teacher, ended in unreported.items():
             try:
-                self.ask(ended.teacher, LeaseRequest(self.worker_id, [], ended.lease_id, ended.how))
+                self.ask(teacher, self._report_request(ended))
             except (WorkerRefused, zenoh.ZError):
                 log.debug("could not report lease %s", ended.lease_id, exc_info=True)
