@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 from pathlib import Path
 
+from protocol.durable import atomic_write
 from student_worker.learner_state import CheckpointRefused, digest
 from student_worker.replay_state import load_replay_buffer, replay_buffer_of, save_replay_buffer
 from student_worker.training import Student
@@ -33,14 +33,14 @@ class LearnerCheckpoints:
         """Write the learner's checkpoint; returns its bytes (what the worker also sends its teacher)."""
         data = student.learner_state()
         self.dir.mkdir(parents=True, exist_ok=True)
-        _replace(self.dir / LEARNER, data)
+        atomic_write(self.dir / LEARNER, data)
         state = {"config_hash": self.config_hash, "worker_id": self.worker_id, "epoch": student.epoch,
                  "learner": LEARNER, "sha256": digest(data)}
         buffer = replay_buffer_of(student.model)
         if buffer is not None:
             name = f"replay-{student.epoch}.npz"
             state["replay_buffer"] = {"file": name, "transitions": save_replay_buffer(buffer, self.dir / name)}
-        _replace(self.dir / STATE, json.dumps(state).encode())
+        atomic_write(self.dir / STATE, json.dumps(state).encode())
         for old in self.dir.glob("replay-*.npz"):
             if old.name != state.get("replay_buffer", {}).get("file"):
                 old.unlink()
@@ -94,10 +94,3 @@ class LearnerCheckpoints:
             log.warning("%s names an SB3 zip checkpoint, which cpdrl no longer loads", state_file)
             return None
         return state
-
-
-def _replace(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-    os.replace(tmp, path)

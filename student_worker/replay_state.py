@@ -10,13 +10,13 @@ reduced Stump Tracks run's is about 200 MB): a run that moves to another host st
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import ReplayBuffer
 
+from protocol.durable import write_durably
 from student_worker.learner_state import CheckpointRefused
 
 ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
@@ -35,14 +35,11 @@ def filled(buffer: ReplayBuffer) -> int:
 
 
 def save_replay_buffer(buffer: ReplayBuffer, path: Path) -> int:
-    """Write the buffer's filled part to `path` whole (temporary file, then rename); returns how many
+    """Write the buffer's filled part to `path` whole and durably (protocol.durable); returns how many
     transitions it holds."""
     n = filled(buffer)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        np.savez(f, pos=np.int64(buffer.pos), full=np.bool_(buffer.full),
-                 **{name: getattr(buffer, name)[:n] for name in ARRAYS})
-    os.replace(tmp, path)
+    write_durably(path, lambda f: np.savez(f, pos=np.int64(buffer.pos), full=np.bool_(buffer.full),
+                                           **{name: getattr(buffer, name)[:n] for name in ARRAYS}))
     return n
 
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from protocol.durable import atomic_write
 from protocol.messages import CHECKPOINT_CHUNK_BYTES, CheckpointAck, CheckpointChunk, CheckpointRequest
-from teacher_service.run_store import atomic_write
 
 DIRECTORY = "learner"  # in the run directory
 CHECKPOINT, META, INCOMING = "checkpoint.pt", "checkpoint.json", "incoming.part"

@@ -19,26 +19,13 @@ from typing import Any
 import torch
 from torch.utils.tensorboard import SummaryWriter
 
+from protocol.durable import atomic_write
 from protocol.runspec import config_hash
 from teacher_service.plain_state import from_plain, to_plain
 
 _RECORD_HEADER = struct.Struct("<I")
 CHECKPOINT_FORMAT = "cpdrl-teacher-1"
 log = logging.getLogger("cpdrl.teacher")
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
 
 
 class EpisodeLog:

@@ -27,6 +27,7 @@ import numpy as np
 import zenoh
 
 from protocol.codec import ProtocolError
+from protocol.durable import atomic_write
 from protocol.keys import DEFAULT_TEACHER, NamespaceKeys, ParsedKey, RunKeys, check_teacher_id, parse_key
 from protocol.messages import Ack, LeaseOffer, Limits, Message, Status, Welcome, from_bytes, limits_for, to_bytes
 from protocol.presets import get_preset
@@ -34,7 +35,7 @@ from protocol.runspec import RunSpec
 from teacher_service.learner_store import LearnerStore
 from teacher_service.leases import FINISHED_FILE, GRACE_S, OFFER_S, Finished, Leases
 from teacher_service.run_session import Outcome, RunSession
-from teacher_service.run_store import EpisodeLog, RunStore, atomic_write
+from teacher_service.run_store import EpisodeLog, RunStore
 from teacher_service.state_hash import state_digest
 from teacher_service.wall_clock import SAVE_EVERY_S, save_wall, saved_wall
 

@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from teacher_service.run_store import atomic_write
+from protocol.durable import atomic_write
 
 WALL_FILE = "wall.json"  # in a run directory: {"wall_time_s": seconds so far, "launches": how many timed it}
 SAVE_EVERY_S = 10.0  # what a killed timer loses at most
