@@ -137,6 +137,10 @@ def cmd_worker(args: argparse.Namespace) -> int:
             config_file=args.zenoh_config, lease_ms=args.lease_ms, worker_id=args.worker_id, lease_id=args.lease or "",
             connect_timeout_s=timeout,
         )
+    except KeyboardInterrupt:
+        if args.lease:  # a pulling worker's child: Ctrl-C reached its parent too, which says it in one line
+            return 130
+        raise
     except WorkerRefused as refusal:
         print(f"cpdrl worker: {refusal}", file=sys.stderr)
         return EXIT_REFUSED

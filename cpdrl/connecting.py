@@ -5,7 +5,7 @@ silence, even when the endpoint is up but the TLS handshake fails: Zenoh reports
 application. Here the session is opened in a thread while this one says, every WAIT_LOG_S, which endpoints
 it waits for and what a probe of each finds (nothing listening; TCP up; TLS: certificate not trusted, with
 the CA and certificate of the Zenoh config), and, given a timeout, gives up after it with that finding.
-(A worker still ignores Ctrl-C while it waits: measured, not yet understood.)
+This thread stays in Python's waits, so Ctrl-C ends the wait at once (tests/integration/test_connecting.py).
 """
 from __future__ import annotations
 

@@ -214,9 +214,13 @@ class PullingWorker:
         return LeaseRequest(self.worker_id, [], ended.lease_id, ended.how)
 
     def _report(self, unreported: dict[str, Ended]) -> None:
-        """Tell each teacher how its last lease ended, asking for nothing more (best effort: unreported,
-        a lease runs out by itself)."""
+        """Tell each teacher still there how its last lease ended, asking for nothing more (best effort:
+        unreported, a lease runs out by itself). A teacher whose token is gone is not asked: its answer
+        would be a timeout, and a worker stopped by Ctrl-C would wait it out."""
+        present = set(self.teachers()) if unreported else set()
         for teacher, ended in unreported.items():
+            if teacher not in present:
+                continue
             try:
                 self.ask(teacher, self._report_request(ended))
             except (WorkerRefused, zenoh.ZError):

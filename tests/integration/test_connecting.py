@@ -1,12 +1,17 @@
 """A worker that cannot reach its teacher says why (cpdrl.connecting): nothing listening, or a TLS handshake
 its side refuses ("TLS: certificate not trusted"), every 30 s while it waits, and with --connect-timeout it
-gives up with that finding. On 127.0.0.1 with certificates from deploy/make_certs.sh."""
+gives up with that finding; Ctrl-C ends a waiting worker at once, in one line. On 127.0.0.1 with certificates
+from deploy/make_certs.sh."""
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import signal
 import socket
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
 
@@ -14,7 +19,7 @@ import cpdrl.connecting as connecting
 from cpdrl.connecting import ConnectTimeout, diagnose, open_waiting
 from protocol.zenoh_config import build_config
 from tests.integration.test_security import fill, make_certs
-from tests.service_helpers import cpdrl_command, free_endpoint, stop, tiny_job
+from tests.service_helpers import cpdrl_command, free_endpoint, stop, teacher_process, tiny_job, wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -73,3 +78,51 @@ def test_a_worker_that_does_not_trust_its_teacher_says_so_and_gives_up(tmp_path)
         assert time.monotonic() - started < 60
     finally:
         stop(teacher)
+
+
+def ctrl_c(process: subprocess.Popen, log: Path) -> tuple[int, list[str]]:
+    """SIGINT to the process's whole group, as a terminal's Ctrl-C sends it: the exit code and the lines the
+    group printed after it."""
+    printed = len(log.read_text().splitlines())
+    os.killpg(process.pid, signal.SIGINT)
+    try:
+        code = process.wait(timeout=15)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+    return code, log.read_text().splitlines()[printed:]
+
+
+def group_process(command: list[str], log: Path) -> subprocess.Popen:
+    """A command in a process group of its own (its children too), as a shell runs it in a terminal."""
+    return subprocess.Popen(command, stdout=open(log, "w"), stderr=subprocess.STDOUT, start_new_session=True)
+
+
+@pytest.mark.parametrize("worker", [[], ["--run", "point_mass-currot-s1"]], ids=["pulling", "single-run"])
+def test_ctrl_c_ends_a_worker_waiting_for_a_teacher_that_never_came(tmp_path, worker):
+    log = tmp_path / "worker.log"
+    process = group_process(cpdrl_command("worker", *worker, "--connect", refused_endpoint(), "--out",
+                                          str(tmp_path / "w")), log)
+    time.sleep(3)  # inside Zenoh's open, waiting
+    assert process.poll() is None, log.read_text()
+    code, lines = ctrl_c(process, log)
+    assert code == 130 and len(lines) == 1 and "interrupted" in lines[0], lines
+
+
+def test_ctrl_c_ends_a_pulling_worker_whose_teacher_died_with_one_line(tmp_path):
+    """The teacher is killed while the pulling worker's child trains; Ctrl-C then ends both, the child
+    quietly, the puller with one line, without waiting on the dead teacher (before, it asked it for the
+    lease's report and printed the timeout)."""
+    job = tiny_job(tmp_path, methods=["currot"], epochs=30)
+    endpoint = free_endpoint()
+    episodes = Path(job.out) / job.runs()[0].run_id / "episodes.log"
+    log = tmp_path / "puller.log"
+    with teacher_process(job, endpoint, tmp_path) as teacher:
+        puller = group_process(cpdrl_command("worker", "--connect", endpoint, "--namespace", job.namespace,
+                                             "--out", str(tmp_path / "w")), log)
+        wait_until(lambda: episodes.exists() and episodes.stat().st_size > 10_000, 120, "episodes applied")
+        teacher.kill()
+        teacher.wait()
+        wait_until(lambda: "the teacher is gone" in log.read_text(), 30, "the child to notice")
+    code, lines = ctrl_c(puller, log)
+    assert code == 130 and len(lines) == 1 and lines[0].endswith(": interrupted; stopped"), lines
