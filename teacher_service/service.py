@@ -46,6 +46,7 @@ SYNC_THREADS = 8  # concurrent fsyncs of a group commit (8 gave the most here: b
 ALIVE_QUERY_S = 2.0  # the liveliness query is answered from the routing tables, in milliseconds
 MAX_REASON = 200  # characters of a failed run's reason in its status (a Text field; the traceback is in FAILED)
 MAX_TOKENS = 256  # worker tokens kept per run: it has one student, its few lives and any strays
+MAX_LIVES = 64  # worker ids whose joined life a run remembers (docs/SECURITY.md: which are forgotten)
 
 
 class HostedRun:
@@ -65,6 +66,20 @@ class HostedRun:
         self.lives: dict[str, str] = {}  # worker id -> the life of its last accepted Hello
         self.tokens: set[tuple[str, str]] = set()  # (worker id, life) of the worker tokens now on this run's keys
         self.last_status: Status | None = None
+
+    def remember_life(self, worker_id: str, life: str) -> None:
+        """The worker's joined life, now its latest. At most MAX_LIVES worker ids are kept (a run served by
+        host after host must not grow the teacher without end): beyond, the one that joined longest ago and
+        is not the run's worker now is forgotten, with its tokens. Forgetting decides nothing the run
+        needs: that worker no longer holds the run, its token's going is then a stray's, and should it
+        join again it is a worker as any other (its sequence numbers are the session's, kept)."""
+        self.lives.pop(worker_id, None)
+        self.lives[worker_id] = life
+        while len(self.lives) > MAX_LIVES:
+            oldest = next(w for w in self.lives if w != self.session.worker)
+            self.tokens = {token for token in self.tokens if token[0] != oldest}
+            del self.lives[oldest]
+            self.session.counts["lives_forgotten"] += 1
 
     def resume(self) -> int:
         """Restore the latest checkpoint, then replay the episode log past it: the state is then that of
@@ -419,7 +434,7 @@ class TeacherService:
             outcome = run.session.join(hello.worker_id, hello.preset)
             if outcome.welcome.accepted:
                 self.leases.joined(hello.run_id, hello.worker_id, hello.lease_id, now)
-                run.lives[hello.worker_id] = hello.life
+                run.remember_life(hello.worker_id, hello.life)
         with query:
             query.reply(query.key_expr, to_bytes(outcome.welcome))
         if not outcome.welcome.accepted:

@@ -14,7 +14,7 @@ from protocol.runspec import RunSpec
 from protocol.zenoh_config import build_config, open_session
 from student_worker.scripted import synthetic_episode
 from teacher_service.run_store import EpisodeLog
-from teacher_service.service import MAX_TOKENS, TeacherService
+from teacher_service.service import MAX_LIVES, MAX_TOKENS, TeacherService
 from tests.service_helpers import free_endpoint
 from tests.teacher_service.stand_ins import Query
 
@@ -104,6 +104,45 @@ def test_a_flood_of_stray_tokens_is_bounded_and_the_joined_lifes_is_kept(tmp_pat
         service.inbox.put(("hello", keys.hello, refused))
         service.step(timeout=1.0)
         assert from_bytes(refused.answers[0], "welcome", limits).refusal == "busy"  # still told apart
+    finally:
+        service.close()
+        session.close()
+
+
+def test_a_run_served_by_worker_after_worker_remembers_a_bounded_number_of_lives(tmp_path):
+    """MAX_LIVES + 16 worker ids join the run one after another, each lost (its token gone) before the next
+    joins: the run remembers the last MAX_LIVES, the first 16 are forgotten with their tokens; the worker
+    of the run is never the one forgotten, and a forgotten worker joins again as any other."""
+    spec = RunSpec(run_id="pm-1", preset="point_mass", method="random", seed=1, epochs=1)
+    keys, limits = RunKeys("ns", spec.run_id), limits_for(spec.resolved_preset())
+    session = open_session(build_config("teacher", listen=[free_endpoint()]))
+    service = TeacherService([spec], "ns", tmp_path, session)
+    run = service.runs[spec.run_id]
+
+    def join(worker: str) -> bool:
+        service.inbox.put(("alive", keys.alive_worker(worker, "l"), zenoh.SampleKind.PUT))
+        query = Query(to_bytes(Hello(worker, spec.run_id, "point_mass", "l")), keys.hello)
+        service.inbox.put(("hello", keys.hello, query))
+        service.step(timeout=1.0)
+        return from_bytes(query.answers[0], "welcome", limits).accepted
+
+    def lose(worker: str) -> None:
+        service.inbox.put(("alive", keys.alive_worker(worker, "l"), zenoh.SampleKind.DELETE))
+        service.step(timeout=1.0)
+        while run.session.worker == worker:
+            service.step(timeout=5.0)  # the liveliness check's answer, through the inbox
+
+    workers = [f"w{n}" for n in range(MAX_LIVES + 16)]
+    try:
+        for worker in workers:
+            assert join(worker)
+            assert len(run.lives) <= MAX_LIVES and worker in run.lives  # the run's own worker is kept
+            if worker != workers[-1]:
+                lose(worker)
+        assert list(run.lives) == workers[16:] and run.session.counts["lives_forgotten"] == 16
+        assert {worker for worker, _ in run.tokens} <= set(workers[16:])
+        lose(workers[-1])
+        assert join("w0") and list(run.lives) == [*workers[17:], "w0"]  # forgotten, then joined again
     finally:
         service.close()
         session.close()
