@@ -13,7 +13,8 @@
 # Environment (sbatch passes the submitting shell's on by default):
 #   CPDRL_TEACHER            the teacher's endpoint (required)
 #   CPDRL                    the cpdrl command (default: .venv/bin/cpdrl of the submit directory, else cpdrl)
-#   CPDRL_WORKERS_PER_TASK   pulling workers per task (default: the task's CPUs, one run per core)
+#   CPDRL_WORKERS_PER_TASK   pulling workers per task (default: the CPUs the task may run on, as
+#                            sched_getaffinity gives them: one run per core)
 #   CPDRL_OUT                where the workers' student checkpoints go (default runs/worker)
 #   CPDRL_NAMESPACE          the job's namespace (default "default", as in the job's TOML)
 #   CPDRL_WORKER_ARGS        more `cpdrl worker` options, e.g. "--zenoh-config deploy/zenoh/worker-tls.json5"
@@ -33,7 +34,12 @@ default_cpdrl=cpdrl
 [ -x .venv/bin/cpdrl ] && default_cpdrl=.venv/bin/cpdrl
 read -r -a cpdrl <<< "${CPDRL:-$default_cpdrl}"
 read -r -a extra <<< "${CPDRL_WORKER_ARGS:-}"
-workers=${CPDRL_WORKERS_PER_TASK:-${SLURM_CPUS_PER_TASK:-1}}
+# The CPUs this task may run on (Slurm's task/affinity sets them; nproc reads sched_getaffinity, unless
+# OMP_NUM_THREADS or OMP_THREAD_LIMIT tell it otherwise).
+cpus=$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc)
+workers=${CPDRL_WORKERS_PER_TASK:-$cpus}
+echo "cpdrl-workers: task ${SLURM_ARRAY_TASK_ID:-0} on $(hostname): $workers pulling workers," \
+     "$cpus CPUs ($(sed -n 's/^Cpus_allowed_list:[[:space:]]*//p' /proc/self/status))"
 
 pids=()
 trap 'kill -TERM "${pids[@]}" 2>/dev/null || true; wait; exit 143' TERM INT
