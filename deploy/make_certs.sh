@@ -10,10 +10,12 @@
 # certificate against the host in `tls/HOST:PORT` using the subjectAltName only, never the CN.
 # An existing CA in OUT_DIR is reused, so adding a worker later does not invalidate the others.
 # Private keys are written 0600 and must never be committed (.gitignore lists *.key below deploy/).
+# SERVER=router names the server certificate router.crt (CN cpdrl-router) for a router that listens
+# instead of the teacher (deploy/zenoh/router-tls-acl.json5); the teacher then needs a client name too.
 set -euo pipefail
 
 if [[ $# -lt 2 ]]; then
-  sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//' >&2
+  sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//' >&2
   exit 2
 fi
 out=$1
@@ -45,7 +47,12 @@ if [[ ! -f "$out/ca.key" || ! -f "$out/ca.crt" ]]; then
   chmod 644 "$out/ca.crt"
 fi
 
-sign teacher cpdrl-teacher "basicConstraints=critical,CA:FALSE
+server=${SERVER:-teacher}
+if [[ ! "$server" =~ ^[a-z][a-z0-9-]{0,31}$ ]]; then
+  echo "make_certs.sh: SERVER '$server' is not a short lower-case name" >&2
+  exit 2
+fi
+sign "$server" "cpdrl-$server" "basicConstraints=critical,CA:FALSE
 keyUsage=critical,digitalSignature
 extendedKeyUsage=serverAuth
 subjectAltName=$server_sans"

@@ -35,7 +35,8 @@ HOSTS = ["teacher", "worker1", "worker2"]
 PRESET = "point_mass"
 FORGED_REWARD = 666.0  # marks a forged episode, so the teacher's log shows whether one got in
 PLACEHOLDERS = ("CERT_DIR", "TEACHER_HOST", "NAMESPACE", "RUN_ID_1", "RUN_ID_2", "WORKER_CN_1", "WORKER_CN_2",
-                "WORKER_CN", "PULLER_CN", "OPERATOR_CN", "USERS_FILE", "WORKER_USER", "WORKER_PASSWORD")
+                "WORKER_CN", "PULLER_CN", "OPERATOR_CN", "USERS_FILE", "WORKER_USER", "WORKER_PASSWORD", "TEACHER_CN",
+                "ROUTER_HOST")
 
 
 def fill(recipe: str, out: Path, **values: str) -> Path:
