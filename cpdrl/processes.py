@@ -37,9 +37,11 @@ def serve_teacher(
     `foreign`: this teacher among the job's several (the runs the others own). A teacher given a router to
     connect to and nothing to listen on is a client of that router (several teachers behind one)."""
     from teacher_service.service import TeacherService
+    from teacher_service.wall_clock import save_period
 
     one_compute_thread()
     chaos = Chaos.from_environment()
+    wall_save_s = save_period()  # a bad CPDRL_WALL_SAVE_S stops the teacher before it opens a session
     routed = bool(connect) and not listen and not config_file  # the command line says so, not the job
     if not routed:
         listen, connect = listen or job.network.listen, connect or job.network.connect
@@ -54,7 +56,7 @@ def serve_teacher(
         (out / "job.json").write_text(json.dumps(job.to_dict(), indent=2, sort_keys=True))
     faults = {"fault_point": TeacherFaults(chaos, teacher_id)} if chaos else {}
     service = TeacherService(specs, job.namespace, out, session, resume=resume, teacher_id=teacher_id,
-                             foreign=foreign, **faults)
+                             foreign=foreign, wall_save_s=wall_save_s, **faults)
     print(f"cpdrl: teacher serving {len(specs)} runs on {', '.join(listen or connect)} "
           f"(teacher {teacher_id}: {' '.join(spec.run_id for spec in specs)})", flush=True)
     try:

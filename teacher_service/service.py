@@ -147,10 +147,11 @@ class TeacherService:
         self, specs: list[RunSpec], namespace: str, out_dir: Path, session: zenoh.Session,
         status_period: float = 1.0, resume: bool = False, lease_offer_s: float = OFFER_S,
         lease_grace_s: float = GRACE_S, teacher_id: str = DEFAULT_TEACHER, foreign: Collection[str] = (),
-        fault_point: Callable[[str], None] = lambda phase: None,
+        fault_point: Callable[[str], None] = lambda phase: None, wall_save_s: float = SAVE_EVERY_S,
     ) -> None:
         """`specs`: the runs this teacher owns. `teacher_id` names it among the job's teachers (its lease
         key); `foreign`: the job's runs that other teachers own, whose messages it leaves to them.
+        `wall_save_s`: how often the serving loop saves the runs' wall times (teacher_service.wall_clock).
         `fault_point`: called with "applied" for each applied episode, "staged" once a turn's log records
         are written and "durable" once they are fsynced, before any is acknowledged (cpdrl.chaos crashes
         the process there; nothing else uses it)."""
@@ -158,6 +159,7 @@ class TeacherService:
         if len(set(ids)) != len(ids):
             raise ValueError(f"run ids must be unique: {ids}")
         self.namespace = NamespaceKeys(namespace)
+        self.wall_save_s = wall_save_s
         self.zenoh = session
         self.inbox: queue.Queue[tuple[str, Any, Any]] = queue.Queue()
         self.rejections: Counter[str] = Counter()
@@ -241,7 +243,7 @@ class TeacherService:
                     next_status = time.monotonic() + self.status_period
                 if time.monotonic() >= next_wall:
                     self.save_wall_times()
-                    next_wall = time.monotonic() + SAVE_EVERY_S
+                    next_wall = time.monotonic() + self.wall_save_s
         finally:
             self.close()
 

@@ -8,14 +8,32 @@ total in the run directory, and the next one counts on from it, so a record's wa
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 from protocol.durable import atomic_write
 
 WALL_FILE = "wall.json"  # in a run directory: {"wall_time_s": seconds so far, "launches": how many timed it}
 SAVE_EVERY_S = 10.0  # what a killed timer loses at most
+SAVE_EVERY_VARIABLE = "CPDRL_WALL_SAVE_S"  # another period, in seconds, for a teacher started with it set
+
+
+def save_period(environ: Mapping[str, str] = os.environ) -> float:
+    """How often a teacher saves its runs' wall times: SAVE_EVERY_S, or the positive number of seconds
+    CPDRL_WALL_SAVE_S gives (the tests of a killed teacher shorten it so that a short run is saved)."""
+    text = environ.get(SAVE_EVERY_VARIABLE, "").strip()
+    if not text:
+        return SAVE_EVERY_S
+    try:
+        seconds = float(text)
+    except ValueError:
+        seconds = -1.0
+    if not 0 < seconds < float("inf"):
+        raise ValueError(f"{SAVE_EVERY_VARIABLE}={text!r}: give a positive number of seconds")
+    return seconds
 
 
 def saved_wall(run_dir: Path) -> tuple[float, int]:

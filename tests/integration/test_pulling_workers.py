@@ -24,7 +24,7 @@ from protocol.keys import NamespaceKeys, RunKeys
 from protocol.messages import Hello, LeaseOffer, LeaseRequest, Welcome, from_bytes, limits_for, to_bytes
 from protocol.presets import POINT_MASS
 from teacher_service.leases import FINISHED_FILE
-from teacher_service.wall_clock import saved_wall
+from teacher_service.wall_clock import SAVE_EVERY_VARIABLE, saved_wall
 from tests.service_helpers import (
     SPAWNED,
     client_session,
@@ -37,8 +37,6 @@ from tests.service_helpers import (
     tiny_job_file,
     wait_until,
 )
-
-pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[2]
 LIMITS = limits_for(POINT_MASS)
@@ -53,14 +51,17 @@ def two_runs(tmp_path: Path, namespace: str, seeds: tuple[int, ...] = (1, 2),
                          curriculum={"currot": {"n_update": 5}})
 
 
-def sweep_process(config: Path, endpoint: str, results: Path, tmp_path: Path, lab: netns.Lab | None = None):
-    """`cpdrl sweep CONFIG --listen ENDPOINT` (on the lab's teacher host, if given)."""
+def sweep_process(config: Path, endpoint: str, results: Path, tmp_path: Path, lab: netns.Lab | None = None,
+                  **environ: str):
+    """`cpdrl sweep CONFIG --listen ENDPOINT` (on the lab's teacher host, if given), with `environ` added to
+    its environment."""
     command = cpdrl_command("sweep", str(config), "--listen", endpoint, "--results", str(results),
                             "--lease-ms", str(LEASE_MS))
     log = open(tmp_path / "sweep.log", "w")
+    env = {**os.environ, **environ}
     if lab is not None:
-        return lab.popen("teacher", command, cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
-    process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+        return lab.popen("teacher", command, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, env=env)
+    process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
     SPAWNED.append(process)
     return process
 
@@ -153,6 +154,7 @@ def test_lease_requests_at_once_against_one_teacher_offer_each_run_once(tmp_path
         assert ask(b, job.namespace, LeaseRequest("late", ["point_mass"])).refusal == "nothing_waiting"
 
 
+@pytest.mark.slow
 def test_pulling_workers_asking_at_once_serve_each_run_exactly_once(tmp_path):
     """Three pulling workers start before the teacher (so all ask the moment it is up) for two runs:
     each run is leased, joined and trained exactly once, and every worker exits 0 once the job is done."""
@@ -175,6 +177,7 @@ def test_pulling_workers_asking_at_once_serve_each_run_exactly_once(tmp_path):
         assert len((run_dir / "evaluations.csv").read_text().splitlines()) - 1 == job.epochs
 
 
+@pytest.mark.slow
 def test_sweep_listen_with_one_pulling_worker_second_run_equals_in_process(tmp_path):
     """`cpdrl sweep --listen` starts only the teacher; one pulling worker trains both runs, one after
     the other, each in a fresh process; the sweep writes both records. The run served second (after a
@@ -201,17 +204,18 @@ def test_sweep_listen_with_one_pulling_worker_second_run_equals_in_process(tmp_p
     assert service == in_process
 
 
+@pytest.mark.slow
 def test_a_leased_run_is_timed_on_by_the_teacher_started_again_after_a_kill(tmp_path):
     """The teacher of `cpdrl sweep --listen` is killed (SIGKILL) while a pulling worker trains the run; the
     launcher starts it again with --resume and the child rejoins. The record's wall time is the whole run's:
-    it counts on from the time the first teacher saved, over 2 teachers. The run is long (40 epochs, about
-    a second each here) so that it is still training when the first teacher saves, which it does every
-    SAVE_EVERY_S: with 8 epochs, an idle machine finished it before the first save."""
-    config, job = two_runs(tmp_path, f"wall{os.getpid()}", seeds=(1,), epochs=40)
+    it counts on from the time the first teacher saved, over 2 teachers. The teachers save every second
+    (CPDRL_WALL_SAVE_S; SAVE_EVERY_S is 10), so the run of 8 epochs, about a second each here, is still
+    training when the first one saves."""
+    config, job = two_runs(tmp_path, f"wall{os.getpid()}", seeds=(1,), epochs=8)
     (spec,) = job.runs()
     run_dir, results = Path(job.out) / spec.run_id, tmp_path / "results"
     endpoint = free_endpoint()
-    sweep = sweep_process(config, endpoint, results, tmp_path)
+    sweep = sweep_process(config, endpoint, results, tmp_path, **{SAVE_EVERY_VARIABLE: "1"})
     puller = puller_process(job, endpoint, tmp_path, "puller")
     wait_until(lambda: saved_wall(run_dir)[1] == 1 or (run_dir / FINISHED_FILE).exists(), 240,
                "the first teacher's saved wall time")
@@ -238,6 +242,7 @@ def lab():
         yield built
 
 
+@pytest.mark.slow
 def test_the_slurm_script_runs_pulling_workers_on_two_hosts(lab, tmp_path):
     """deploy/slurm/workers.sbatch, run by bash as a SLURM task would run it (one pulling worker a task),
     on two worker hosts against `cpdrl sweep --listen` on the teacher host: every run is served once and
@@ -276,6 +281,7 @@ def stored_epoch(run_dir: Path) -> int:
     return json.loads(meta.read_text())["epoch"] if meta.exists() else -1
 
 
+@pytest.mark.slow
 def test_a_sweep_goes_on_when_a_worker_host_is_lost(lab, tmp_path):
     """Four runs served by pulling workers on two worker hosts. Once a run leased to worker1 has its epoch-1
     learner checkpoint at the teacher, worker1 is cut off and every process on it killed (SIGKILL). Every

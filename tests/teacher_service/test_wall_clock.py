@@ -3,7 +3,15 @@ import json
 
 import pytest
 
-from teacher_service.wall_clock import WALL_FILE, WallClock, save_wall, saved_wall
+from teacher_service.wall_clock import (
+    SAVE_EVERY_S,
+    SAVE_EVERY_VARIABLE,
+    WALL_FILE,
+    WallClock,
+    save_period,
+    save_wall,
+    saved_wall,
+)
 
 
 def test_a_resumed_launch_counts_on_from_the_saved_time(tmp_path):
@@ -39,3 +47,11 @@ def test_a_corrupt_file_is_reported_too(tmp_path, capsys):
     (tmp_path / WALL_FILE).write_text("{not json")
     assert WallClock.resumed(tmp_path).launches == 1
     assert WALL_FILE in capsys.readouterr().err
+
+
+def test_the_save_period_is_ten_seconds_unless_the_environment_gives_a_positive_one():
+    assert save_period({}) == SAVE_EVERY_S == 10.0
+    assert save_period({SAVE_EVERY_VARIABLE: " 0.5 "}) == 0.5
+    for bad in ("0", "-1", "soon", "inf", "nan"):
+        with pytest.raises(ValueError, match=f"{SAVE_EVERY_VARIABLE}='{bad}': give a positive number of seconds"):
+            save_period({SAVE_EVERY_VARIABLE: bad})
