@@ -80,13 +80,15 @@ def test_a_worker_that_does_not_trust_its_teacher_says_so_and_gives_up(tmp_path)
         stop(teacher)
 
 
-def ctrl_c(process: subprocess.Popen, log: Path) -> tuple[int, list[str]]:
-    """SIGINT to the process's whole group, as a terminal's Ctrl-C sends it: the exit code and the lines the
-    group printed after it."""
+def ctrl_c(process: subprocess.Popen, log: Path) -> tuple[int | None, list[str]]:
+    """SIGINT to the process's whole group, as a terminal's Ctrl-C sends it: the exit code (None: still
+    running 15 s later, then killed) and the lines the group printed after it."""
     printed = len(log.read_text().splitlines())
     os.killpg(process.pid, signal.SIGINT)
     try:
         code = process.wait(timeout=15)
+    except subprocess.TimeoutExpired:
+        code = None
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(process.pid, signal.SIGKILL)
@@ -106,7 +108,7 @@ def test_ctrl_c_ends_a_worker_waiting_for_a_teacher_that_never_came(tmp_path, wo
     time.sleep(3)  # inside Zenoh's open, waiting
     assert process.poll() is None, log.read_text()
     code, lines = ctrl_c(process, log)
-    assert code == 130 and len(lines) == 1 and "interrupted" in lines[0], lines
+    assert code == 130 and len(lines) == 1 and "interrupted" in lines[0], (code, log.read_text())
 
 
 def test_ctrl_c_ends_a_pulling_worker_whose_teacher_died_with_one_line(tmp_path):
