@@ -19,9 +19,8 @@ from tests.service_helpers import (
     worker_process,
 )
 
-pytestmark = pytest.mark.slow
 
-
+@pytest.mark.slow
 def test_two_workers_each_apply_every_episode_once(tmp_path):
     job = tiny_job(tmp_path, methods=["cp_drl", "currot"],
                    curriculum={"cp_drl": {"n_update": 10}, "currot": {"n_update": 10}})
@@ -105,6 +104,7 @@ def test_a_killed_worker_is_noticed_and_its_contexts_taken_back(tmp_path):
     assert [r.seq for r in records] == list(range(len(records)))
 
 
+@pytest.mark.slow
 def test_cpdrl_status_lists_the_runs_a_teacher_serves(tmp_path):
     import subprocess
 
@@ -113,6 +113,9 @@ def test_cpdrl_status_lists_the_runs_a_teacher_serves(tmp_path):
     job = tiny_job(tmp_path, methods=["currot", "random"])
     endpoint = free_endpoint()
     with teacher_process(job, endpoint, tmp_path):
+        # status gives up after its 10 s connect timeout: ask once the teacher serves (its start, torch
+        # imported and the runs built, took longer than that on a loaded machine)
+        wait_until(lambda: "teacher serving" in (tmp_path / "teacher.log").read_text(), 120, "the teacher")
         out = subprocess.run(cpdrl_command("status", "--connect", endpoint, "--namespace", job.namespace,
                                            "--seconds", "3"),
                              capture_output=True, text=True, timeout=60)
@@ -120,6 +123,7 @@ def test_cpdrl_status_lists_the_runs_a_teacher_serves(tmp_path):
     assert all(spec.run_id in out.stdout for spec in job.runs())
 
 
+@pytest.mark.slow
 def test_an_evaluation_is_acknowledged_once_written_and_a_resend_adds_no_row(tmp_path):
     import csv
     import queue

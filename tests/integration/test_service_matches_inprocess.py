@@ -28,19 +28,21 @@ def test_service_equals_inprocess_after_every_update(tmp_path, window):
     assert service == in_process
 
 
-# A fit every 4 labelled goals (~9 episodes), the GAN's iterations few; goid_lb 0 so that goals the
-# tiny job's learner never reaches are positive too and every fit trains the GAN.
-GOAL_GAN_SHRUNK = {"fit_rate": 4, "gan_iters": 5, "pretrain_samples": 100, "pretrain_iters": 5, "goid_lb": 0.0}
+# A fit every 2 labelled goals, the GAN's iterations few; goid_lb 0 so that goals the tiny job's learner
+# never reaches are positive too and every fit trains the GAN.
+GOAL_GAN_SHRUNK = {"fit_rate": 2, "gan_iters": 5, "pretrain_samples": 100, "pretrain_iters": 5, "goid_lb": 0.0}
 
 
 def test_issue_12_curricula_equal_inprocess_through_one_teacher(tmp_path):
     """ACL, ALP-GMM, GoalGAN, SPRL, PLR and VDS served side by side by one teacher: every report's state hash
     as in-process (PLR's scores hold the learner's value estimates and VDS acts with the learner's policy:
-    the worker's equal the in-process learner's)."""
-    job = tiny_job(tmp_path, methods=["acl", "alp_gmm", "goal_gan", "sprl", "plr", "vds"], epochs=6,
-                   curriculum={"acl": {"report_every": 10}, "alp_gmm": {"fit_rate": 10}, "goal_gan": GOAL_GAN_SHRUNK,
-                               "sprl": {"episodes_per_update": 10}, "plr": {"report_every": 10},
-                               "vds": {"steps_per_update": 1000, "replay_size": 4096, "n_samples": 200}})
+    the worker's equal the in-process learner's). Three epochs, each method reporting often enough for 6-9
+    reports in them (ALP-GMM fits at most 5 components, so that it may fit every 5 episodes)."""
+    job = tiny_job(tmp_path, methods=["acl", "alp_gmm", "goal_gan", "sprl", "plr", "vds"], epochs=3,
+                   curriculum={"acl": {"report_every": 5}, "alp_gmm": {"fit_rate": 5, "max_components": 5},
+                               "goal_gan": GOAL_GAN_SHRUNK, "sprl": {"episodes_per_update": 5},
+                               "plr": {"report_every": 5},
+                               "vds": {"steps_per_update": 500, "replay_size": 4096, "n_samples": 200}})
     endpoint = free_endpoint()
     with teacher_process(job, endpoint, tmp_path):
         workers = {spec.run_id: worker_process(job, spec.run_id, endpoint, tmp_path) for spec in job.runs()}
