@@ -2,6 +2,7 @@
 on a 2-core machine; SAC and a GAN fit were 10-30x slower); a test that fails half-way leaves no worker
 processes behind (they would wait for their teacher); and the processes a test starts take Ctrl-C as from
 a terminal, even where pytest itself was started in the background."""
+import os
 import signal
 
 import pytest
@@ -32,3 +33,12 @@ def one_torch_thread():
     yield
     torch.set_num_threads(threads)
 
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """With CPDRL_NO_SKIPS=1 (CI sets it) a skipped test fails the run: there the Slurm, network-namespace
+    and TLS tests must run, not skip because a tool is missing."""
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if os.environ.get("CPDRL_NO_SKIPS") == "1" and reporter is not None and reporter.stats.get("skipped"):
+        reporter.ensure_newline()
+        reporter.write_line(f"CPDRL_NO_SKIPS=1: {len(reporter.stats['skipped'])} tests skipped", red=True)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED

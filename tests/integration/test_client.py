@@ -15,8 +15,6 @@ from student_worker.connection import TeacherConnection
 from student_worker.session import WorkerRefused
 from tests.service_helpers import client_session, free_endpoint, read_log_records, teacher_process, tiny_job
 
-pytestmark = pytest.mark.slow
-
 
 def test_the_preset_is_told_by_the_env_unless_two_presets_share_it():
     assert preset_of(gym.make("cpdrl/PointMass-v0")) == "point_mass"
@@ -24,6 +22,7 @@ def test_the_preset_is_told_by_the_env_unless_two_presets_share_it():
         preset_of(gym.make("cpdrl/StumpTracks-v0"))  # the trivial and the infeasible setting
 
 
+@pytest.mark.slow
 def test_one_wrapper_per_run_no_fork_and_final_refusals(tmp_path, monkeypatch):
     job = tiny_job(tmp_path, methods=["currot"])
     run_id = job.runs()[0].run_id
@@ -49,6 +48,7 @@ def test_one_wrapper_per_run_no_fork_and_final_refusals(tmp_path, monkeypatch):
             env.close()
 
 
+@pytest.mark.slow
 def test_a_second_process_under_the_same_worker_id_waits_and_then_says_why(tmp_path):
     """Two learners under one worker id would share its seqs and contexts (the teacher drops half their
     episodes as repeats): the teacher refuses a second life of the id while the first one's token stands,
@@ -101,6 +101,7 @@ def test_episodes_and_an_evaluation_reach_the_run_directory(tmp_path):
     assert list((tmp_path / "client" / run_id / "student").glob("spool-*/*.episode")) == []
 
 
+@pytest.mark.slow
 def test_any_learner_keeps_its_checkpoint_at_the_teacher_for_another_host(tmp_path):
     """A client's own checkpoint bytes (here 1.2 MB: three pieces) stored at the teacher, read back whole by
     the client of another host that takes the run up; the stale first client can no longer replace it."""

@@ -4,12 +4,8 @@ import csv
 import signal
 import time
 
-import pytest
-
 from cpdrl.inprocess import run_in_process
 from tests.service_helpers import free_endpoint, read_log_records, teacher_process, tiny_job, wait_until, worker_process
-
-pytestmark = pytest.mark.slow
 
 
 def rows(path):
