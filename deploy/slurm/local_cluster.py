@@ -14,8 +14,8 @@ SIGTERM and the SIGKILL. No accounting database: `scontrol show job` keeps a fin
         cluster.wait_for(job, lambda tasks: all(t["JobState"] == "COMPLETED" for t in tasks), 120)
 
 Needs root and Debian's `slurm-wlm` and `munge` (`apt-get install slurm-wlm munge`; 22.05 tried).
-`python deploy/slurm/local_cluster.py DIR` starts one and keeps it up until Ctrl-C (`SLURM_CONF=DIR/slurm.conf
-sinfo` in another shell).
+`python deploy/slurm/local_cluster.py DIR` starts one and keeps it up until Ctrl-C or SIGTERM
+(`SLURM_CONF=DIR/slurm.conf sinfo` in another shell).
 """
 from __future__ import annotations
 
@@ -214,8 +214,9 @@ def main(argv: Sequence[str]) -> int:
     if reason:
         print(f"cannot start a local Slurm: {reason}", file=sys.stderr)
         return 1
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # kill and timeout stop the daemons too
     with LocalCluster(Path(argv[0])) as cluster:
-        print(f"Slurm up: SLURM_CONF={cluster.conf} sinfo; Ctrl-C stops it", flush=True)
+        print(f"Slurm up: SLURM_CONF={cluster.conf} sinfo; Ctrl-C or SIGTERM stops it", flush=True)
         with contextlib.suppress(KeyboardInterrupt):
             signal.pause()
     return 0
