@@ -8,11 +8,14 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from cpdrl.config import JobConfig, load_job
+from deploy import netns
 from protocol.zenoh_config import build_config, open_session
 
 # A tiny budget: 3 epochs of 1024 steps, updates every 10 episodes, small evaluations.
@@ -130,3 +133,13 @@ def read_log_records(run_dir: Path) -> list[Any]:
     from cpdrl.delivery import read_episode_log
 
     return read_episode_log(run_dir)
+
+
+def lab_or_skip(hosts: Sequence[str]) -> Iterator[netns.Lab]:
+    """A network-namespace lab of `hosts` for a fixture to yield from, or the test skipped with the reason
+    none can be built here (CI's CPDRL_NO_SKIPS=1 turns that skip into a failure)."""
+    reason = netns.available()
+    if reason:
+        pytest.skip(f"multi-host harness unavailable: {reason}")
+    with netns.Lab(hosts) as built:
+        yield built

@@ -16,7 +16,7 @@ import pytest
 
 from cpdrl.config import JobConfig
 from deploy import netns
-from tests.service_helpers import cpdrl_command, read_log_records, stop, tiny_job, wait_until
+from tests.service_helpers import cpdrl_command, lab_or_skip, read_log_records, stop, tiny_job, wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -30,11 +30,7 @@ WORKER_HOSTS = HOSTS[1:]
 
 @pytest.fixture
 def lab():
-    reason = netns.available()
-    if reason:
-        pytest.skip(f"multi-host harness unavailable: {reason}")
-    with netns.Lab(HOSTS) as built:
-        yield built
+    yield from lab_or_skip(HOSTS)
 
 
 def teacher_in(lab: netns.Lab, job: JobConfig, tmp_path: Path, config: Path, endpoint: str) -> subprocess.Popen:

@@ -30,6 +30,7 @@ from tests.service_helpers import (
     client_session,
     cpdrl_command,
     free_endpoint,
+    lab_or_skip,
     read_log_records,
     stop,
     teacher_process,
@@ -235,11 +236,7 @@ def test_a_leased_run_is_timed_on_by_the_teacher_started_again_after_a_kill(tmp_
 
 @pytest.fixture
 def lab():
-    reason = netns.available()
-    if reason:
-        pytest.skip(f"multi-host harness unavailable: {reason}")
-    with netns.Lab(["teacher", "worker1", "worker2"]) as built:
-        yield built
+    yield from lab_or_skip(["teacher", "worker1", "worker2"])
 
 
 @pytest.mark.slow

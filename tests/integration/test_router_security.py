@@ -16,7 +16,7 @@ import pytest
 
 from deploy import netns
 from tests.integration.test_security import DEPLOY, PRESET, REPO, Teacher, fill, make_certs, snoop_keys
-from tests.service_helpers import cpdrl_command, stop, tiny_job
+from tests.service_helpers import cpdrl_command, lab_or_skip, stop, tiny_job
 
 pytestmark = pytest.mark.slow
 
@@ -26,11 +26,7 @@ PORT = 7447
 
 @pytest.fixture(scope="module")
 def lab() -> Iterator[netns.Lab]:
-    reason = netns.available()
-    if reason:
-        pytest.skip(f"multi-host harness unavailable: {reason}")
-    with netns.Lab(HOSTS) as built:
-        yield built
+    yield from lab_or_skip(HOSTS)
 
 
 @pytest.fixture(scope="module")

@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 
 from deploy import netns
+from tests.service_helpers import lab_or_skip
 
 REPO = Path(__file__).resolve().parents[2]
 DEPLOY = REPO / "deploy"
@@ -184,11 +185,7 @@ class Teacher:
 
 @pytest.fixture(scope="module")
 def lab() -> Iterator[netns.Lab]:
-    reason = netns.available()
-    if reason:
-        pytest.skip(f"multi-host harness unavailable: {reason}")
-    with netns.Lab(HOSTS) as built:
-        yield built
+    yield from lab_or_skip(HOSTS)
 
 
 @pytest.fixture(scope="module")
