@@ -7,6 +7,7 @@ s: state dim, a: action dim), free ones (T, n, m, p) must agree across the field
 """
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
@@ -570,6 +571,11 @@ class LeaseOffer:
         if refusal not in LEASE_REFUSALS:
             raise ValueError(f"unknown lease refusal {refusal!r}; known: {LEASE_REFUSALS}")
         return cls(refusal, reason)
+
+
+def digest(data: bytes) -> str:
+    """The SHA-256 of a whole checkpoint, in lowercase hex: what CheckpointChunk.sha256 carries."""
+    return hashlib.sha256(data).hexdigest()
 
 
 @dataclass(eq=False)

@@ -14,7 +14,8 @@ import logging
 from pathlib import Path
 
 from protocol.durable import atomic_write
-from student_worker.learner_state import CheckpointRefused, digest
+from protocol.messages import digest
+from student_worker.learner_state import CheckpointRefused
 from student_worker.replay_state import load_replay_buffer, replay_buffer_of, save_replay_buffer
 from student_worker.training import Student
 

@@ -24,11 +24,10 @@ import zenoh
 from protocol.codec import ProtocolError
 from protocol.episode import Episode
 from protocol.keys import RunKeys
-from protocol.messages import CheckpointChunk, CheckpointRequest, Limits, from_bytes, limits_for, to_bytes
+from protocol.messages import CheckpointChunk, CheckpointRequest, Limits, digest, from_bytes, limits_for, to_bytes
 from protocol.presets import get_preset
 from protocol.runspec import RunSpec
 from student_worker.evaluation import EvaluationResult
-from student_worker.learner_state import digest
 from student_worker.session import Sends, StudentSession, WorkerRefused
 from student_worker.spool import Spool
 

@@ -1,22 +1,27 @@
 """Evaluation on a fixed set of contexts (ALGORITHM.md 3.4), isolated from the training run's RNGs.
 
 All episodes run in lockstep, one policy forward per time step for the whole batch: the policy forward
-dominates the cost (STACK.md). torch's global RNG is forked so a stochastic evaluation leaves training
-bit-for-bit unchanged; each env has its own seeded np_random, and numpy's global RNG is never used.
+dominates the cost. torch's global RNG is forked so a stochastic evaluation leaves training bit-for-bit
+unchanged; each env has its own seeded np_random, and numpy's global RNG is never used. torch and SB3 are
+not imported here: a client's learner without them (student_worker.client) evaluates without loading them.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+import sys
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import numpy as np
-import torch
-from stable_baselines3.common.base_class import BaseAlgorithm
 
 from protocol.episode import discounted_sum
 from protocol.presets import Preset
 from student_worker.seeds import StudentSeeds
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
 Actor = Callable[[np.ndarray], np.ndarray]  # a batch of observations -> a batch of actions
 
@@ -69,8 +74,7 @@ def evaluate_actor_on_contexts(
     rewards: list[list[float]] = [[] for _ in range(n)]
     successes = np.zeros(n, dtype=bool)
     try:
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
+        with _torch_rng_apart(seed):
             obs = np.stack(
                 [env.reset(seed=int(s), options={"context": c})[0] for env, s, c in zip(envs, env_seeds, contexts)]
             )
@@ -95,3 +99,17 @@ def evaluate_actor_on_contexts(
         undiscounted_returns=np.array([float(np.sum(r, dtype=np.float64)) for r in rewards]),
         successes=successes,
     )
+
+
+@contextlib.contextmanager
+def _torch_rng_apart(seed: int) -> Iterator[None]:
+    """torch's global RNG seeded with `seed` inside, and as it was after: a stochastic SB3 policy samples
+    alike in every evaluation and leaves training's draws alone. A process that has not imported torch
+    has no torch RNG to keep apart."""
+    torch = sys.modules.get("torch")
+    if torch is None:
+        yield
+        return
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        yield

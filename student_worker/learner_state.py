@@ -9,7 +9,6 @@ buffer is not in it: it stays on its host (student_worker.replay_state).
 """
 from __future__ import annotations
 
-import hashlib
 import io
 from typing import Any
 
@@ -81,7 +80,3 @@ def _check_shapes(model: BaseAlgorithm, parameters: dict[str, Any], variables: d
         if shapes != theirs:
             wrong = sorted(set(shapes.items()) ^ set(theirs.items()))[:3]
             raise CheckpointRefused(f"its {name} does not fit this learner: {wrong}")
-
-
-def digest(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()

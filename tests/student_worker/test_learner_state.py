@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 import torch
 
+from protocol.messages import digest
 from protocol.presets import POINT_MASS, SPARSE_GOAL_REACHING
 from student_worker.checkpoints import LEARNER, STATE, LearnerCheckpoints
 from student_worker.contextual import recording
-from student_worker.learner_state import CheckpointRefused, digest, load_learner_bytes
+from student_worker.learner_state import CheckpointRefused, load_learner_bytes
 from student_worker.training import Student
 
 PPO_TINY = replace(POINT_MASS, ppo=replace(POINT_MASS.ppo, n_steps=128, batch_size=64, n_epochs=1), epoch_steps=128)
