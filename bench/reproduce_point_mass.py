@@ -560,7 +560,8 @@ def write_page(runs: list[Run], out: Path, bootstrap: list[Run], investigation: 
         "protocol: 200 epochs of 4096 steps, evaluation every 5 epochs on 100 fresh target contexts with the "
         "stochastic",
         "policy, mean discounted return (γ = 0.95); intervals are 95 % t-intervals over seeds.",
-        f"Machine: {machine.get('processor') or 'x86_64'}, 2 cores, Python {machine.get('python', '?')}; "
+        f"Machine: {machine.get('cpu') or machine.get('processor') or 'x86_64'}, 2 cores, "
+        f"Python {machine.get('python', '?')}; "
         "two or three runs side by side.",
         "",
         status_line(groups),

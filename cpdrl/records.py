@@ -32,6 +32,29 @@ def current_commit() -> str:
         return "unknown"
 
 
+def cpu_model(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
+    """The CPU's model name (Linux's /proc/cpuinfo; else what `platform` says, possibly only the
+    architecture). platform.processor() is empty on Linux, so the records said nothing of the CPU."""
+    try:
+        for line in cpuinfo.read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name" and value.strip():
+                return value.strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine() -> dict[str, str]:
+    """Where a record was made. Runs are bit for bit on one machine only: another CPU model, or torch's
+    kernels for another instruction set (its CPU capability, e.g. AVX2 or AVX512), change the numbers."""
+    import torch
+
+    return {"node": platform.node(), "cpu": cpu_model(),
+            "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(), "torch": torch.__version__,
+            "python": platform.python_version()}
+
+
 def _moves(workers: Path) -> int:
     """How many times the run passed to another worker (workers.csv, the teacher's join log)."""
     if not workers.exists():
@@ -60,7 +83,7 @@ def export_record(run_dir: Path, results: Path, wall_time_s: float, launches: in
         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "commit": current_commit(),
         "moves": _moves(run_dir / "workers.csv"),
-        "machine": {"node": platform.node(), "processor": platform.processor(), "python": platform.python_version()},
+        "machine": machine(),
     }
     (target / RECORD).write_text(json.dumps(record, indent=2))
     return target

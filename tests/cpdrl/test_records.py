@@ -2,9 +2,11 @@
 import gzip
 import json
 
+import torch
+
 from cpdrl.config import JobConfig
 from cpdrl.launcher import Launcher
-from cpdrl.records import export_record, has_record
+from cpdrl.records import cpu_model, export_record, has_record
 
 
 def fake_run_dir(root, run_id):
@@ -33,6 +35,18 @@ def test_export_keeps_the_small_files_and_marks_completion_last(tmp_path):
     assert "launches" not in record  # not known (a leased run's finished.json from an older teacher)
     resumed = json.loads((export_record(run_dir, results, 900.0, launches=2) / "record.json").read_text())
     assert resumed["wall_time_s"] == 900.0 and resumed["launches"] == 2
+
+
+def test_a_record_names_the_cpu_model_and_torchs_cpu_capability(tmp_path):
+    record = json.loads((export_record(fake_run_dir(tmp_path / "runs", "r"), tmp_path / "results", 1.0)
+                         / "record.json").read_text())
+    assert record["machine"]["cpu"] == cpu_model() != ""
+    assert record["machine"]["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert record["machine"]["torch"] == torch.__version__
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nvendor_id\t: GenuineIntel\nmodel name\t: Intel(R) Xeon(R) CPU @ 2.20GHz\n")
+    assert cpu_model(cpuinfo) == "Intel(R) Xeon(R) CPU @ 2.20GHz"
+    assert cpu_model(tmp_path / "absent") != ""  # platform's word for it
 
 
 def test_a_sweep_skips_recorded_runs(tmp_path):
