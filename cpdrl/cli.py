@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 # Only what `--help` needs (no torch, POT or SB3: they take seconds to load); the commands import the rest.
-from cpdrl.config import JobConfig, load_job, load_job_json
+from cpdrl.config import JOB_FILE, JobConfig, load_job, load_job_json
 from protocol.keys import DEFAULT_NAMESPACE, teacher_id
 from protocol.messages import Limits, Status, from_bytes, limits_for
 from protocol.presets import PRESETS, get_preset
@@ -78,7 +78,7 @@ def cmd_teacher(args: argparse.Namespace) -> int:
     from cpdrl.processes import serve_teacher
 
     if args.resume:
-        job_file = Path(args.resume) / "job.json"
+        job_file = Path(args.resume) / JOB_FILE
         if not job_file.exists():
             raise SystemExit(f"--resume {args.resume}: no job.json there (give the job's out directory)")
         job = load_job_json(job_file)
@@ -92,7 +92,7 @@ def cmd_teacher(args: argparse.Namespace) -> int:
     unknown = set(args.only or []) - {spec.run_id for spec in job.runs()}
     if unknown:
         raise SystemExit(f"--only: no such run in the job: {sorted(unknown)}")
-    owned = {spec.run_id for spec in job.runs() if job.owner(spec.run_id, args.teachers) == args.teacher_index}
+    owned = {spec.run_id for spec in job.owned(args.teacher_index, args.teachers)}
     specs = [spec for spec in job.runs() if spec.run_id in owned and (not args.only or spec.run_id in args.only)]
     serve_teacher(
         job, specs, args.listen or [], args.connect, args.zenoh_config, lease_ms=args.lease_ms,

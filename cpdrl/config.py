@@ -11,9 +11,12 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from protocol.durable import atomic_write
 from protocol.presets import get_preset
 from protocol.runspec import RunSpec
 from teacher_service.curricula import registered, resolve_switches
+
+JOB_FILE = "job.json"  # in a job's out directory: the job as its launch resolved it
 
 
 @dataclass(frozen=True)
@@ -87,10 +90,10 @@ class JobConfig:
             for method in self.methods
         ]
 
-    def owner(self, run_id: str, teachers: int) -> int:
-        """Which of `teachers` teachers owns a run: its place in the job's run order, modulo their number
-        (fixed by the job, so a resumed teacher finds the same runs its own)."""
-        return [spec.run_id for spec in self.runs()].index(run_id) % teachers
+    def owned(self, index: int, teachers: int) -> list[RunSpec]:
+        """The runs teacher `index` of `teachers` owns, in the job's order: every `teachers`-th run from the
+        `index`-th (fixed by the job, so a resumed teacher finds the same runs its own)."""
+        return self.runs()[index::teachers]
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -122,6 +125,15 @@ def check_methods(methods: list[str], offered_only: bool = False) -> None:
             registered(method, offered_only)
         except ValueError as error:
             raise ValueError(f"methods: {error}") from None
+
+
+def save_job_json(job: JobConfig) -> Path:
+    """The job as `job.json` in its out directory, where `cpdrl teacher --resume` and a resumed sweep read
+    it (load_job_json)."""
+    path = Path(job.out) / JOB_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, json.dumps(job.to_dict(), indent=2, sort_keys=True).encode())
+    return path
 
 
 def load_job_json(path: str | Path) -> JobConfig:

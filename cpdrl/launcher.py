@@ -31,7 +31,7 @@ from functools import partial
 from pathlib import Path
 
 from cpdrl.chaos import LIFE_VARIABLE
-from cpdrl.config import JobConfig, load_job_json
+from cpdrl.config import JOB_FILE, JobConfig, load_job_json, save_job_json
 from cpdrl.records import export_record, has_record
 from protocol.keys import NamespaceKeys
 from protocol.messages import Status, from_bytes, limits_for
@@ -91,16 +91,14 @@ class Launcher:
     def teacher_command(self, index: int = 0, resume: bool | None = None) -> list[str]:
         """Teacher `index` of the job's; with several, a client of the router (its runs: every N-th).
         `resume`: continue its runs from the out directory (default: as the launch was asked)."""
-        self.out.mkdir(parents=True, exist_ok=True)
-        job_file = self.out / "job.json"
+        job_file = self.out / JOB_FILE
         if (self.resume if resume is None else resume) and job_file.exists():
             recorded = load_job_json(job_file)
             if recorded.runs() != self.job.runs():
                 raise SystemExit(f"--resume: {job_file} describes other runs than this job; refusing to mix them")
             command = ["teacher", "--resume", str(self.out)]
         else:
-            job_file.write_text(json.dumps(self.job.to_dict(), indent=2, sort_keys=True))
-            command = ["teacher", "--job-json", str(job_file)]
+            command = ["teacher", "--job-json", str(save_job_json(self.job))]
         if self.teacher_count == 1:
             command += [arg for endpoint in self.listen or [self.endpoint] for arg in ("--listen", endpoint)]
         else:
@@ -116,7 +114,7 @@ class Launcher:
 
     def owned(self, index: int) -> list[str]:
         """The runs of this launch that teacher `index` owns."""
-        return [run_id for run_id in self.specs if self.job.owner(run_id, self.teacher_count) == index]
+        return [spec.run_id for spec in self.job.owned(index, self.teacher_count) if spec.run_id in self.specs]
 
     def router_command(self) -> list[str]:
         return _cpdrl("router", *(arg for endpoint in self.listen or [self.endpoint] for arg in ("--listen", endpoint)))

@@ -12,7 +12,7 @@ from pathlib import Path
 import zenoh
 
 from cpdrl.chaos import Chaos, CrashingEnv, TeacherFaults
-from cpdrl.config import JobConfig
+from cpdrl.config import JobConfig, save_job_json
 from cpdrl.connecting import open_waiting
 from cpdrl.threads import one_compute_thread
 from protocol.keys import DEFAULT_TEACHER
@@ -51,9 +51,8 @@ def serve_teacher(
     session = open_session(config)
     stop = _stop_on_signals()
     out = Path(job.out)
-    out.mkdir(parents=True, exist_ok=True)
     if not resume:
-        (out / "job.json").write_text(json.dumps(job.to_dict(), indent=2, sort_keys=True))
+        save_job_json(job)
     faults = {"fault_point": TeacherFaults(chaos, teacher_id)} if chaos else {}
     service = TeacherService(specs, job.namespace, out, session, resume=resume, teacher_id=teacher_id,
                              foreign=foreign, wall_save_s=wall_save_s, **faults)

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from cpdrl.config import JobConfig, load_job
+from cpdrl.config import JOB_FILE, JobConfig, load_job, load_job_json, save_job_json
 from protocol.runspec import RunSpec
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -254,3 +254,17 @@ def test_a_bad_switch_in_a_job_file_names_the_file_and_the_key(tmp_path):
     path.write_text("[curriculum.cp_drl]\nn_updat = 3\n")
     with pytest.raises(SystemExit, match=rf"^{re.escape(str(path))}: curriculum.cp_drl.n_updat is not a switch"):
         load_job(path)
+
+
+def test_teachers_own_every_nth_run_of_the_job_and_together_all(tmp_path):
+    job = JobConfig.from_dict({"methods": ["cp_drl", "currot", "random"], "seeds": [1, 2], "out": str(tmp_path)})
+    runs = [spec.run_id for spec in job.runs()]
+    owned = [[spec.run_id for spec in job.owned(k, 4)] for k in range(4)]
+    assert owned == [runs[0::4], runs[1::4], runs[2::4], runs[3::4]]
+    assert sorted(sum(owned, [])) == sorted(runs) and [spec.run_id for spec in job.owned(0, 1)] == runs
+
+
+def test_the_saved_job_json_loads_as_the_job(tmp_path):
+    job = JobConfig.from_dict({"methods": ["currot"], "seeds": [3], "out": str(tmp_path / "runs")})
+    assert save_job_json(job) == tmp_path / "runs" / JOB_FILE
+    assert load_job_json(tmp_path / "runs" / JOB_FILE) == job

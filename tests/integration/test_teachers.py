@@ -106,7 +106,7 @@ def test_a_pulling_worker_serves_the_runs_of_both_teachers(tmp_path):
         stop(puller)
         stop(teachers)
     leases = re.findall(r"run (\S+) leased \(lease \S+, teacher (t\d)\)", puller_log.read_text())
-    owners = {spec.run_id: f"t{job.owner(spec.run_id, 2)}" for spec in job.runs()}
+    owners = {spec.run_id: f"t{i % 2}" for i, spec in enumerate(job.runs())}  # every second run each
     assert sorted(leases) == sorted(owners.items())  # each run once, from the teacher that owns it
     assert "the job is done" in puller_log.read_text()
     for run in owners:
