@@ -66,10 +66,14 @@ def teacher_process(
     job: JobConfig, endpoint: str | None, tmp_path: Path, lease_ms: int = 2000, resume: bool = False
 ) -> Iterator[subprocess.Popen]:
     """A teacher listening on `endpoint` (None: the job's network settings, e.g. a router client);
-    with `resume`, `cpdrl teacher --resume` of the job's out directory."""
+    with `resume`, `cpdrl teacher --resume` of the job's out directory. Yielded once it serves (or has
+    exited): on a loaded machine its start (torch imported, the runs built) outlasts the 10 s a client
+    gives a teacher to answer."""
     job_file = tmp_path / "job.json"
     job_file.write_text(json.dumps(job.to_dict()))
-    log = open(tmp_path / "teacher.log", "a")
+    log_path = tmp_path / "teacher.log"
+    log = open(log_path, "a")
+    started_at = log.tell()  # the log goes on from an earlier teacher of the same test
     listen = ["--listen", endpoint] if endpoint else []
     source = ["--resume", job.out] if resume else ["--job-json", str(job_file)]
     process = subprocess.Popen(
@@ -77,6 +81,8 @@ def teacher_process(
         stdout=log, stderr=subprocess.STDOUT,
     )
     try:
+        wait_until(lambda: process.poll() is not None or "teacher serving" in log_path.read_text()[started_at:],
+                   120, "the teacher serving")
         yield process
     finally:
         stop(process)

@@ -113,9 +113,6 @@ def test_cpdrl_status_lists_the_runs_a_teacher_serves(tmp_path):
     job = tiny_job(tmp_path, methods=["currot", "random"])
     endpoint = free_endpoint()
     with teacher_process(job, endpoint, tmp_path):
-        # status gives up after its 10 s connect timeout: ask once the teacher serves (its start, torch
-        # imported and the runs built, took longer than that on a loaded machine)
-        wait_until(lambda: "teacher serving" in (tmp_path / "teacher.log").read_text(), 120, "the teacher")
         out = subprocess.run(cpdrl_command("status", "--connect", endpoint, "--namespace", job.namespace,
                                            "--seconds", "3"),
                              capture_output=True, text=True, timeout=60)
