@@ -129,10 +129,14 @@ def check_methods(methods: list[str], offered_only: bool = False) -> None:
 
 def save_job_json(job: JobConfig) -> Path:
     """The job as `job.json` in its out directory, where `cpdrl teacher --resume` and a resumed sweep read
-    it (load_job_json)."""
+    it (load_job_json). A file that already holds it is left as it is: the teachers of one launch start
+    together from the launcher's, and two writing it at once would rename each other's temporary file."""
     path = Path(job.out) / JOB_FILE
+    data = json.dumps(job.to_dict(), indent=2, sort_keys=True).encode()
+    if path.exists() and path.read_bytes() == data:
+        return path
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(path, json.dumps(job.to_dict(), indent=2, sort_keys=True).encode())
+    atomic_write(path, data)
     return path
 
 

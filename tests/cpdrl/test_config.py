@@ -266,5 +266,10 @@ def test_teachers_own_every_nth_run_of_the_job_and_together_all(tmp_path):
 
 def test_the_saved_job_json_loads_as_the_job(tmp_path):
     job = JobConfig.from_dict({"methods": ["currot"], "seeds": [3], "out": str(tmp_path / "runs")})
-    assert save_job_json(job) == tmp_path / "runs" / JOB_FILE
-    assert load_job_json(tmp_path / "runs" / JOB_FILE) == job
+    path = save_job_json(job)
+    assert path == tmp_path / "runs" / JOB_FILE and load_job_json(path) == job
+    written = path.stat().st_mtime_ns
+    assert save_job_json(job) == path and path.stat().st_mtime_ns == written  # the same job: not written again
+    other = JobConfig.from_dict({**job.to_dict(), "seeds": [4]})
+    save_job_json(other)
+    assert load_job_json(path) == other
