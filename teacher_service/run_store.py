@@ -112,14 +112,13 @@ class CsvLog:
             self._rewrite()
 
     def _rewrite(self) -> None:
-        """The whole file again, written aside and renamed over it: a crash or a full disk midway leaves
-        the previous file whole."""
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        with open(tmp, "w", newline="") as f:
-            writer = csv.DictWriter(f, self.fields)
-            writer.writeheader()
-            writer.writerows(self.rows)
-        os.replace(tmp, self.path)
+        """The whole file again, through protocol.durable: a crash or a full disk midway leaves the previous
+        file whole."""
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, self.fields)
+        writer.writeheader()
+        writer.writerows(self.rows)
+        atomic_write(self.path, text.getvalue().encode())
 
 
 class RunStore:
